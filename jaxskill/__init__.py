@@ -1,0 +1,15 @@
+"""jaxskill: transfer a person's variable-impedance skill to a robot, in JAX.
+
+Modules: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskill.perturb`
+(perturbation schedules), :mod:`jaxskill.human` (synthetic human population and perturbation trials),
+:mod:`jaxskill.identify` (endpoint impedance, sEMG-to-stiffness, wrist tools), :mod:`jaxskill.io`
+(recordings on disk).
+"""
+
+from . import human as human
+from . import identify as identify
+from . import io as io
+from . import perturb as perturb
+from . import signals as signals
+
+__version__ = "0.1.0"
