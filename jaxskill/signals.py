@@ -262,13 +262,18 @@ def moving_average(x, window: int, *, axis: int | None = None):
         raise ValueError(f"window = {window} samples exceeds the signal length {x.shape[ax]}.")
     dims = [1] * x.ndim
     dims[ax] = window
+    left, right = (window - 1) // 2, window // 2
     pad = [(0, 0)] * x.ndim
-    pad[ax] = ((window - 1) // 2, window // 2)
+    pad[ax] = (left, right)
     total = jax.lax.reduce_window(x, 0.0, jax.lax.add, dims, [1] * x.ndim, pad)
-    count_shape = [1] * x.ndim
-    count_shape[ax] = x.shape[ax]
-    ones = jnp.ones(count_shape, x.dtype)
-    count = jax.lax.reduce_window(ones, 0.0, jax.lax.add, dims, [1] * x.ndim, pad)
+    # Samples inside the window at each position, in closed form (a reduce_window over ones would be
+    # constant-folded by XLA at compile time, which takes seconds for long signals).
+    n = x.shape[ax]
+    idx = np.arange(n)
+    count = (np.minimum(idx + right, n - 1) - np.maximum(idx - left, 0) + 1).astype(float)
+    shape = [1] * x.ndim
+    shape[ax] = n
+    count = jnp.asarray(count.reshape(shape), x.dtype)
     return total / count
 
 

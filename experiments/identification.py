@@ -1,0 +1,127 @@
+"""Seed 000's endpoint-impedance identification on the built-in synthetic human (Tables 1-2, Fig. 7).
+
+3 activation levels (10/30/50 %) x 3 trials x 30 s of random sin^2 perturbations, first 5 s discarded;
+B and K per axis by least squares on the first 200 ms of each cycle (eq. 7); the sEMG-to-stiffness map
+K = T_K S + K0 (eq. 8). Prints the paper's tables beside ours and the ground truth, writes
+OUT/results.json and OUT/emg_stiffness.png (the Figure 7 analog).
+
+    python experiments/identification.py [--quick] [--seed N] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+PAPER_TABLE1 = {  # seed 000 Table 1: activation -> K_x K_y K_z B_x B_y B_z
+    0.1: [214.07, 210.51, 92.59, 17.15, 47.64, 29.00],
+    0.3: [429.63, 507.04, 228.04, 44.49, 49.10, 38.08],
+    0.5: [649.51, 662.91, 395.34, 58.27, 58.13, 47.55],
+}
+PAPER_TABLE2 = {"T_K": [1107.05, 1162.90, 767.15], "K0": [113.00, 126.04, 18.24]}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="1 trial of 15 s per level (CI size)")
+    parser.add_argument("--seed", type=int, default=0, help="PRNG seed of the trials")
+    parser.add_argument("--out", type=Path, default=Path("runs/identification"), help="output folder")
+    args = parser.parse_args(argv)
+
+    from tqdm import tqdm
+
+    from jaxskill import human, protocols
+    from jaxskill.io import atomic_write
+
+    n_trials, duration = (1, 15.0) if args.quick else (3, 30.0)
+    arm = human.default_subject()
+    bar = tqdm(total=2, desc="identification", unit="step")
+    bar.set_postfix_str("compiling + simulating 9 trials" if not args.quick else "compiling + simulating")
+    t0 = time.perf_counter()
+    run = jax.jit(lambda k: protocols.zhang2025_protocol(k, arm, n_trials=n_trials, duration=duration))
+    res = jax.tree.map(np.asarray, run(jax.random.PRNGKey(args.seed)))
+    # The paper's final model, eq. 7 (no inertia), on the same trials (same key), for comparison.
+    run_bk = jax.jit(lambda k: protocols.zhang2025_protocol(k, arm, n_trials=n_trials, duration=duration,
+                                                            model="bk"))
+    res_bk = jax.tree.map(np.asarray, run_bk(jax.random.PRNGKey(args.seed)))
+    bar.update(1)
+    bar.set_postfix_str("plotting")
+    levels = [0.1, 0.3, 0.5]
+    K, B, S = res.K.mean(axis=1), res.B.mean(axis=1), res.S.mean(axis=1)
+
+    lines = ["Table 1: endpoint impedance per activation level (K in N/m, B in N s/m);",
+             "ours = M-B-K fit (eq. 6), eq7 = the paper's B-K fit on the same trials, truth = the subject",
+             f"{'level':>6} {'source':>8} " + " ".join(f"{h:>8}" for h in ("K_x", "K_y", "K_z", "B_x", "B_y", "B_z"))]
+    for i, lv in enumerate(levels):
+        rows = {"paper": PAPER_TABLE1[lv], "ours": list(K[i]) + list(B[i]),
+                "eq7": list(np.nanmean(res_bk.K, axis=1)[i]) + list(np.nanmean(res_bk.B, axis=1)[i]),
+                "truth": list(res.true_K[i]) + list(res.true_B[i])}
+        for name, vals in rows.items():
+            lines.append(f"{int(lv * 100):>5}% {name:>8} " + " ".join(f"{v:8.2f}" for v in vals))
+    lines += ["", "Table 2: sEMG-to-stiffness map K = T_K S + K0",
+              f"{'axis':>5} {'T_K paper':>10} {'T_K ours':>10} {'T_K true':>10} {'K0 paper':>10} "
+              f"{'K0 ours':>10} {'K0 true':>10}"]
+    for a, ax in enumerate("XYZ"):
+        lines.append(f"{ax:>5} {PAPER_TABLE2['T_K'][a]:10.2f} {res.emg_map.T_K[a]:10.2f} {res.true_T_K[a]:10.2f} "
+                     f"{PAPER_TABLE2['K0'][a]:10.2f} {res.emg_map.K0[a]:10.2f} {res.true_K0[a]:10.2f}")
+    rel = lambda e, t: float(np.max(np.abs(e / t - 1)))  # noqa: E731
+    lines += ["", f"max relative error vs truth: K {rel(K, res.true_K):.2%}, B {rel(B, res.true_B):.2%}, "
+                  f"T_K {rel(res.emg_map.T_K, res.true_T_K):.2%}, K0 {rel(res.emg_map.K0, res.true_K0):.2%}"]
+    text = "\n".join(lines)
+
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    _plot(out / "emg_stiffness.png", res, levels)
+    results = {
+        "levels": levels, "S": S.tolist(), "K": K.tolist(), "B": B.tolist(),
+        "true_K": res.true_K.tolist(), "true_B": res.true_B.tolist(),
+        "T_K": res.emg_map.T_K.tolist(), "K0": res.emg_map.K0.tolist(),
+        "true_T_K": res.true_T_K.tolist(), "true_K0": res.true_K0.tolist(),
+        "paper_table1": PAPER_TABLE1, "paper_table2": PAPER_TABLE2,
+        "K_eq7": np.nanmean(res_bk.K, axis=1).tolist(), "B_eq7": np.nanmean(res_bk.B, axis=1).tolist(),
+        "M": res.M.mean(axis=1).tolist(), "true_M": res.true_M.tolist(),
+        "accepted_windows": res.count.tolist(), "seconds": time.perf_counter() - t0,
+        "quick": args.quick, "seed": args.seed,
+    }
+    atomic_write(out / "results.json", lambda tmp: Path(tmp).write_text(json.dumps(results, indent=2)))
+    bar.update(1)
+    bar.close()
+    print(text)
+    print(f"\nwrote {out / 'results.json'} and {out / 'emg_stiffness.png'}")
+    return results
+
+
+def _plot(path, res, levels):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxskill.io import atomic_write
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharey=False)
+    s_line = np.linspace(0, 0.6, 50)
+    for a, ax in enumerate(axes):
+        ax.scatter(res.S.reshape(-1), res.K[..., a].reshape(-1), s=18, label="trials (identified K)")
+        ax.plot(s_line, res.emg_map.T_K[a] * s_line + res.emg_map.K0[a], label="fit K = T_K S + K0")
+        ax.plot(s_line, res.true_T_K[a] * s_line + res.true_K0[a], "--", label="ground truth")
+        paper = [PAPER_TABLE2["T_K"][a] * s + PAPER_TABLE2["K0"][a] for s in s_line]
+        ax.plot(s_line, paper, ":", color="gray", label="paper (Table 2)")
+        ax.set_title(f"{'XYZ'[a]} axis")
+        ax.set_xlabel("normalized sEMG S")
+        ax.set_ylabel("stiffness K (N/m)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("sEMG-to-endpoint-stiffness map (seed 000 Fig. 7 analog)")
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
