@@ -66,7 +66,9 @@ def _wls(X, y, w, max_cond):
     gram = Xs.T @ (w[:, None] * Xs)
     lam, vec = jnp.linalg.eigh(gram)
     lam_max = jnp.maximum(lam[-1], jnp.finfo(X.dtype).tiny)
-    keep = lam > lam_max / max_cond**2
+    # Eigenvalues below ~100 eps of the largest are rounding noise at this precision, whatever max_cond.
+    floor = max(1.0 / max_cond**2, 100 * float(jnp.finfo(X.dtype).eps))
+    keep = lam > lam_max * floor
     inv = jnp.where(keep, 1.0 / jnp.where(keep, lam, 1.0), 0.0)
     beta_s = vec @ (inv * (vec.T @ (Xs.T @ (w * y))))
     beta = beta_s / scale
@@ -91,8 +93,8 @@ class ImpedanceFit(eqx.Module):
     ``M`` (kg), ``B`` (N s/m), ``K`` (N/m), ``offset`` (N; 0 unless fitted); parameters outside the
     model are 0. ``r2`` and ``vaf`` are the coefficient of determination and variance accounted for
     (fractions); ``cond`` the condition number of the column-scaled regressors; ``n`` the samples used;
-    ``well_posed`` is False for windows with too few samples, rank deficiency (``cond > max_cond``) or
-    non-finite results.
+    ``well_posed`` is False for windows with too few samples, rank deficiency (``cond > max_cond``, or
+    beyond what the floating-point precision resolves) or non-finite results.
     """
 
     M: Float[Array, "..."]
@@ -143,9 +145,11 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
         keep = jnp.ones(shape, bool)
     else:
         keep = jnp.asarray(mask)
-        if keep.shape != shape:
-            raise ValueError(f"mask must have the shape of force {shape}, got {keep.shape}.")
-        keep = keep.astype(bool)
+        try:
+            keep = jnp.broadcast_to(keep, shape).astype(bool)
+        except ValueError:
+            raise ValueError(f"mask must have (or broadcast to) the shape of force {shape}, "
+                             f"got {keep.shape}.") from None
     dtype = jnp.result_type(*arrays.values())
     cols = {"M": "acc", "B": "vel", "K": "disp"}
     used = [cols[p] for p in _MODELS[model]]
