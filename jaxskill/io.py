@@ -280,7 +280,8 @@ def _factor(path, field: str, unit: str) -> float:
 
 
 def _rate(t: np.ndarray) -> float:
-    return float(1.0 / np.median(np.diff(t))) if t.size > 1 else float("nan")
+    t = np.asarray(t, dtype=np.float64)
+    return float((t.size - 1) / (t[-1] - t[0])) if t.size > 1 and t[-1] > t[0] else float("nan")
 
 
 def _to_recording(fields: dict, protocol: str) -> Recording:
