@@ -52,38 +52,71 @@ _MODELS = {"mbk": ("M", "B", "K"), "bk": ("B", "K"), "k": ("K",)}
 # --------------------------------------------------------------------------- least squares core
 
 
-def _wls(X, y, w, max_cond):
-    """Weighted least squares for one problem: ``X`` ``(T, p)``, ``y`` ``(T,)``, ``w`` ``(T,)``.
+def _wls(cols, y, w, max_cond):
+    """Batched weighted least squares with regressor columns ``cols`` (``p <= 4`` arrays ``(..., T)``).
 
-    Columns are scaled to unit weighted norm and the scaled normal matrix is solved through its
-    eigendecomposition, dropping directions below ``1 / max_cond^2`` of the largest eigenvalue, so a
-    singular window returns a finite minimum-norm answer and a flag instead of failing.
+    ``y`` is ``(..., T)``; ``w`` ``(..., T)`` weights, or None for all ones. Columns are scaled to unit
+    weighted norm, so the normal matrix ``G`` has a unit diagonal; it is formed entry by entry and
+    solved by a Cholesky factorization unrolled over the static ``p``, all elementwise over the batch
+    (on CPU this is an order of magnitude faster than stacking the regressors and calling a batched
+    matmul/LAPACK routine per window). A pivot below ``1 / max_cond^2`` (or ~100 eps) marks the window
+    rank deficient; the pivot is floored so the returned parameters stay finite and the window is
+    flagged. ``cond`` is the Frobenius condition number of the scaled regressors,
+    ``sqrt(||G||_F ||G^-1||_F)``, within a factor ``sqrt(p)`` of the 2-norm one.
     """
-    p = X.shape[-1]
-    scale = jnp.sqrt(jnp.sum(w[:, None] * X * X, axis=0))
-    scale = jnp.where(scale > 0, scale, 1.0)
-    Xs = X / scale
-    gram = Xs.T @ (w[:, None] * Xs)
-    lam, vec = jnp.linalg.eigh(gram)
-    lam_max = jnp.maximum(lam[-1], jnp.finfo(X.dtype).tiny)
-    # Eigenvalues below ~100 eps of the largest are rounding noise at this precision, whatever max_cond.
-    floor = max(1.0 / max_cond**2, 100 * float(jnp.finfo(X.dtype).eps))
-    keep = lam > lam_max * floor
-    inv = jnp.where(keep, 1.0 / jnp.where(keep, lam, 1.0), 0.0)
-    beta_s = vec @ (inv * (vec.T @ (Xs.T @ (w * y))))
-    beta = beta_s / scale
-    resid = y - X @ beta
-    n = jnp.sum(w)
-    mean_y = jnp.sum(w * y) / jnp.maximum(n, 1.0)
-    ss_tot = jnp.sum(w * (y - mean_y) ** 2)
-    ss_res = jnp.sum(w * resid**2)
-    mean_r = jnp.sum(w * resid) / jnp.maximum(n, 1.0)
-    var_r = jnp.sum(w * (resid - mean_r) ** 2)
+    p = len(cols)
+    dtype = y.dtype
+    wsum = (lambda x: jnp.sum(x, axis=-1)) if w is None else (lambda x: jnp.sum(w * x, axis=-1))
+    raw = [jnp.sqrt(wsum(c * c)) for c in cols]
+    scale = [jnp.where(sc > 0, sc, 1.0) for sc in raw]
+    G = [[None] * p for _ in range(p)]
+    for i in range(p):
+        G[i][i] = (raw[i] > 0).astype(dtype)  # 1 after scaling; 0 for an all-zero column
+        for j in range(i):
+            G[i][j] = G[j][i] = wsum(cols[i] * cols[j]) / (scale[i] * scale[j])
+    rhs = [wsum(cols[i] * y) / scale[i] for i in range(p)]
+    floor = max(1.0 / max_cond**2, 100 * float(jnp.finfo(dtype).eps))
+    L = [[None] * p for _ in range(p)]
+    ok = jnp.ones(y.shape[:-1], bool)
+    for j in range(p):
+        d = G[j][j] - sum((L[j][k] ** 2 for k in range(j)), jnp.zeros_like(G[j][j]))
+        ok = ok & (d > floor)
+        L[j][j] = jnp.sqrt(jnp.maximum(d, floor))
+        for i in range(j + 1, p):
+            L[i][j] = (G[i][j] - sum((L[i][k] * L[j][k] for k in range(j)), jnp.zeros_like(G[i][j]))) / L[j][j]
+    z = []
+    for i in range(p):
+        z.append((rhs[i] - sum((L[i][k] * z[k] for k in range(i)), jnp.zeros_like(rhs[i]))) / L[i][i])
+    b = [None] * p
+    for i in reversed(range(p)):
+        b[i] = (z[i] - sum((L[k][i] * b[k] for k in range(i + 1, p)), jnp.zeros_like(z[i]))) / L[i][i]
+    beta = [b[i] / scale[i] for i in range(p)]
+    # ||G^-1||_F through L^-1 (lower triangular), G^-1 = L^-T L^-1.
+    linv = [[None] * p for _ in range(p)]
+    for i in range(p):
+        linv[i][i] = 1.0 / L[i][i]
+        for j in range(i):
+            linv[i][j] = -sum(L[i][k] * linv[k][j] for k in range(j, i)) / L[i][i]
+    ginv_f2 = 0.0
+    for i in range(p):
+        for j in range(p):
+            gij = sum(linv[k][i] * linv[k][j] for k in range(max(i, j), p))
+            ginv_f2 = ginv_f2 + gij * gij
+    g_f2 = sum(G[i][j] ** 2 for i in range(p) for j in range(p))
+    cond = jnp.sqrt(jnp.sqrt(g_f2 * ginv_f2))
+    resid = y - sum(beta[i][..., None] * cols[i] for i in range(p))
+    n = jnp.full(y.shape[:-1], y.shape[-1], dtype) if w is None else jnp.sum(w, axis=-1)
+    nn = jnp.maximum(n, 1.0)
+    mean_y = wsum(y) / nn
+    ss_tot = wsum((y - mean_y[..., None]) ** 2)
+    ss_res = wsum(resid**2)
+    mean_r = wsum(resid) / nn
+    var_r = ss_res - nn * mean_r**2
     safe_tot = jnp.where(ss_tot > 0, ss_tot, 1.0)
     r2 = jnp.where(ss_tot > 0, 1.0 - ss_res / safe_tot, jnp.nan)
     vaf = jnp.where(ss_tot > 0, 1.0 - var_r / safe_tot, jnp.nan)
-    cond = jnp.sqrt(lam_max / jnp.maximum(lam[0], jnp.finfo(X.dtype).tiny))
-    ok = (n >= p) & jnp.all(keep) & jnp.all(jnp.isfinite(beta))
+    beta = jnp.stack(beta, axis=-1)
+    ok = ok & (n >= p) & (cond < max_cond) & jnp.all(jnp.isfinite(beta), axis=-1)
     return beta, r2, vaf, cond, n, ok
 
 
@@ -141,30 +174,30 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
             f"force has {shape[-1]} samples per window, fewer than the {n_params} parameters of "
             f"model {model!r}{' with offset' if fit_offset else ''}."
         )
-    if mask is None:
-        keep = jnp.ones(shape, bool)
-    else:
-        keep = jnp.asarray(mask)
-        try:
-            keep = jnp.broadcast_to(keep, shape).astype(bool)
-        except ValueError:
-            raise ValueError(f"mask must have (or broadcast to) the shape of force {shape}, "
-                             f"got {keep.shape}.") from None
     dtype = jnp.result_type(*arrays.values())
     cols = {"M": "acc", "B": "vel", "K": "disp"}
     used = [cols[p] for p in _MODELS[model]]
-    for name in ["force"] + used:
-        check_finite(name, arrays[name], keep)
-    w = keep.astype(dtype)
-    X = [jnp.where(keep, arrays[c], 0.0).astype(dtype) for c in used]
+    if mask is None:
+        for name in ["force"] + used:
+            check_finite(name, arrays[name])
+        X = [arrays[c].astype(dtype) for c in used]
+        y = arrays["force"].astype(dtype)
+        w = None
+    else:
+        try:
+            keep = jnp.broadcast_to(jnp.asarray(mask), shape).astype(bool)
+        except ValueError:
+            raise ValueError(f"mask must have (or broadcast to) the shape of force {shape}, "
+                             f"got {jnp.shape(mask)}.") from None
+        for name in ["force"] + used:
+            check_finite(name, arrays[name], keep)
+        # Masked-out samples may hold NaN (padding, gaps): zero them so they cannot leak.
+        X = [jnp.where(keep, arrays[c], 0.0).astype(dtype) for c in used]
+        y = jnp.where(keep, arrays["force"], 0.0).astype(dtype)
+        w = keep.astype(dtype)
     if fit_offset:
-        X.append(jnp.ones(shape, dtype))
-    X = jnp.stack(X, axis=-1)
-    y = jnp.where(keep, arrays["force"], 0.0).astype(dtype)
-    fn = lambda X, y, w: _wls(X, y, w, max_cond)  # noqa: E731
-    for _ in range(len(shape) - 1):
-        fn = jax.vmap(fn)
-    beta, r2, vaf, cond, n, ok = fn(X, y, w)
+        X.append(jnp.ones(shape, dtype) if w is None else w)
+    beta, r2, vaf, cond, n, ok = _wls(X, y, w, max_cond)
     zero = jnp.zeros(shape[:-1], dtype)
     params = {p: beta[..., i] for i, p in enumerate(_MODELS[model])}
     return ImpedanceFit(
