@@ -15,7 +15,9 @@ import os
 import statistics
 import time
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+from jaxskill._platform import use_fast_cpu_flags  # noqa: E402
+
+use_fast_cpu_flags()
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

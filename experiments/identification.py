@@ -15,7 +15,11 @@ import json
 import time
 from pathlib import Path
 
-import jax
+from jaxskill._platform import use_fast_cpu_flags
+
+use_fast_cpu_flags()
+
+import jax  # noqa: E402
 import numpy as np
 
 PAPER_TABLE1 = {  # seed 000 Table 1: activation -> K_x K_y K_z B_x B_y B_z

@@ -20,7 +20,11 @@ import argparse
 import json
 from pathlib import Path
 
-import jax
+from jaxskill._platform import use_fast_cpu_flags
+
+use_fast_cpu_flags()
+
+import jax  # noqa: E402
 import jax.numpy as jnp
 import numpy as np
 

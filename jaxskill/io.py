@@ -167,7 +167,7 @@ def _check_uniform(where: str, name: str, t: np.ndarray, fs) -> None:
     if fs is None or not np.isfinite(fs) or fs <= 0:
         raise ValueError(f"{where}the sample rate for '{name}' must be positive, got {fs!r}.")
     dev = np.max(np.abs(np.diff(t) * fs - 1.0))
-    if dev > 1e-3:
+    if dev > 0.01:  # 1 % of a step: float32 time stamps of long recordings round to ~0.2 %
         raise ValueError(
             f"{where}field '{name}' is not uniformly sampled at {fs} Hz (a step deviates by "
             f"{dev:.1%}); put it on a uniform clock first, e.g. with jaxskill.signals.interpolate."

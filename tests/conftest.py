@@ -1,6 +1,6 @@
-import os
+from jaxskill._platform import use_fast_cpu_flags
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+use_fast_cpu_flags()
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
