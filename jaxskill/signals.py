@@ -468,6 +468,12 @@ def emg_envelope(emg, fs: float, *, pipeline: str = "srivastava2025", mvic=None,
         ``mvic`` (envelope levels of a rest and an MVIC recording through steps 1-5, see
         :func:`emg_envelope_levels`), or between the signal's own min and max if they are not given.
 
+        With ``rest`` and ``mvic``, the rest level (electrode noise) is removed in power,
+        ``S = sqrt(env^2 - rest^2) / sqrt(mvic^2 - rest^2)``: the rectified mean of Gaussian-like sEMG is
+        proportional to its standard deviation and independent noise adds in variance, so subtracting
+        the rest level linearly would under-read low activations (by 3 % at 10 % MVIC with the default
+        subject) and bias the intercept K0 of the sEMG-to-stiffness map. Values below rest map to 0.
+
         Deviation, on purpose: the paper lists the band-pass after rectification, but a band-pass with a
         30 Hz lower edge removes the envelope (the rectified signal's low-frequency content), so steps 3
         and 4 are applied in the order band-pass, then rectify, as every sEMG envelope pipeline does.
@@ -496,7 +502,11 @@ def emg_envelope(emg, fs: float, *, pipeline: str = "srivastava2025", mvic=None,
             return minmax_normalize(env, axis=-1)
         if mvic is None or rest is None:
             raise ValueError("pipeline 'zhang2025' needs both rest and mvic levels, or neither.")
-        return minmax_normalize(env, rest, mvic, axis=-1)
+        rest, mvic = jnp.asarray(rest, env.dtype), jnp.asarray(mvic, env.dtype)
+        if is_concrete(rest) and is_concrete(mvic) and not bool(np.all(np.asarray(mvic) > np.asarray(rest))):
+            raise ValueError(f"mvic ({np.asarray(mvic)}) must exceed rest ({np.asarray(rest)}).")
+        power = jnp.maximum(env**2 - rest[..., None] ** 2, 0.0)
+        return jnp.sqrt(power / (mvic**2 - rest**2)[..., None])
     high = min(450.0, 0.45 * fs)
     filtered = sosfiltfilt(butter(4, (20.0, high), fs, "bandpass"), emg, axis=-2)
     env = moving_rms(filtered, _window_samples("rms window", 0.05, fs), axis=-2)
