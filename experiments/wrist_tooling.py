@@ -8,8 +8,9 @@ presses on a plate whose surface undulates, which moves the RU angle. 20 s are s
 paper's: eq. 1 angles from R, eq. 2-3 wrist torques from the loadcell wrench, eq. 6 and 7 regressions.
 Paper: k = 10.28, b = 2.02 (eq. 6), k' = 10.34 (eq. 7).
 
-Human part (section 3.2): the same task at 3/5/7/9 N of contact force with a wrist whose stiffness and
-forearm EMG rise with the force. Paper (eq. 7): 5.10, 6.07, 7.87, 10.28 N m/rad.
+Human part (section 3.2): the same task at 3/5/7/9 N of contact force; forearm activation rises with
+the force and wrist stiffness with the activation; the EMG envelope is measured from synthesized sEMG.
+Paper (eq. 7): 5.10, 6.07, 7.87, 10.28 N m/rad.
 
     python experiments/wrist_tooling.py [--seed N] [--out DIR]
 """
@@ -98,12 +99,29 @@ def simulate_wrist(key, *, k, b, t0, duration=20.0, fs=100.0, sim_fs=1000.0, pla
     return R, jnp.concatenate([f_l, t_l], axis=-1), R0, delta
 
 
+def forearm_emg_level(key, activation, fs=1000.0, duration=10.0):
+    """Mean MVC-normalized envelope of four synthetic forearm channels held at ``activation``."""
+    from jaxskill import human, signals
+
+    arm = human.default_subject(n_channels=4)
+    n = int(duration * fs)
+
+    def envelope(emg):
+        x = signals.sosfiltfilt(signals.butter(4, (10.0, 450.0), fs, "bandpass"), emg)
+        return signals.sosfiltfilt(signals.butter(4, 20.0, fs), signals.rectify(x))
+
+    k_task, k_mvc = jax.random.split(key)
+    task = envelope(human.synthesize_emg(k_task, arm, jnp.full(n, activation), fs))
+    mvc = envelope(human.synthesize_emg(k_mvc, arm, jnp.ones(n), fs))
+    return float(jnp.mean(task / jnp.mean(mvc, axis=0)))
+
+
 def estimate(R, wrench, R0, delta, fs):
     from jaxskill import identify, signals
 
     q = identify.wrist_angles(R)[:, 0]
     torque = identify.wrench_to_wrist(wrench, R, R0, delta)[:, 3]
-    qdot = signals.savgol(q, 11, 3, 1, 1.0 / fs)
+    qdot = signals.savgol(q, 15, 3, 1, 1.0 / fs)  # 150 ms: noise vs. smoothing bias
     period = int(round(2 * np.pi / 3 * fs))
     visco = identify.fit_joint_impedance(torque, q, qdot, period=period)
     elastic = identify.fit_joint_impedance(torque, q, period=period)
@@ -127,18 +145,22 @@ def main(argv=None):
              f"{'paper':>8} {PAPER_ROBOT['k']:10.2f} {PAPER_ROBOT['b']:10.2f} {PAPER_ROBOT['k_elastic']:10.2f}",
              f"{'ours':>8} {k:10.2f} {b:10.2f} {k_el:10.2f}",
              f"errors: k {abs(k / 10 - 1):.2%}, b {abs(b / 1.9 - 1):.2%}, k' {abs(k_el / 10 - 1):.2%}", ""]
-    # Human: stiffness grows with contact force (a line through the paper's end points) and so does
-    # the forearm EMG; damping follows stiffness with the robot's ratio.
+    # Human: to hold a larger contact force the forearm muscles (ECR, ECU, FCR, FCU) activate more,
+    # and wrist stiffness follows the activation (a line through the paper's end points). The EMG column
+    # is measured: synthesized sEMG through seed 004's pipeline (band-pass 10-450 Hz, rectification,
+    # 4th-order 20 Hz low-pass, normalization by the MVC envelope).
     human = {}
-    lines.append(f"Human wrist, eq. 7 stiffness (N m/rad) per contact force")
+    lines.append("Human wrist, eq. 7 stiffness (N m/rad) per contact force; EMG = mean normalized envelope")
     lines.append(f"{'force':>6} {'paper':>8} {'ours':>8} {'true':>8} {'EMG':>8}")
     for i, force in enumerate((3, 5, 7, 9)):
-        k_true = 5.10 + (10.28 - 5.10) * (force - 3) / 6
-        emg = 0.08 + 0.035 * force  # mean normalized envelope, rising with effort
+        activation = 0.05 + 0.04 * force
+        k_true = 5.10 + (10.28 - 5.10) * (activation - 0.17) / (0.41 - 0.17)
         R, W, R0, delta = simulate_wrist(jax.random.fold_in(key, i + 1), k=k_true, b=0.19 * k_true,
                                          t0=0.05 * force)
         _, _, k_h = estimate(R, W, R0, delta, fs)
-        human[force] = {"paper": PAPER_HUMAN[force], "ours": k_h, "true": k_true, "emg": emg}
+        emg = forearm_emg_level(jax.random.fold_in(key, 100 + i), activation)
+        human[force] = {"paper": PAPER_HUMAN[force], "ours": k_h, "true": k_true, "emg": emg,
+                        "true_activation": activation}
         lines.append(f"{force:>5}N {PAPER_HUMAN[force]:8.2f} {k_h:8.2f} {k_true:8.2f} {emg:8.3f}")
     text = "\n".join(lines)
     args.out.mkdir(parents=True, exist_ok=True)

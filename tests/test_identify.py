@@ -175,9 +175,10 @@ def test_wrist_experiment_within_2_percent():
         "wrist", pathlib.Path(__file__).parents[1] / "experiments" / "wrist_tooling.py")
     wrist = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(wrist)
-    R, W, R0, delta = wrist.simulate_wrist(jax.random.PRNGKey(2), k=10.0, b=1.9, t0=0.5)
-    k, b, k_el = wrist.estimate(R, W, R0, delta, 100.0)
-    assert abs(k / 10 - 1) < 0.02 and abs(b / 1.9 - 1) < 0.02 and abs(k_el / 10 - 1) < 0.02
+    for seed in range(4):
+        R, W, R0, delta = wrist.simulate_wrist(jax.random.PRNGKey(seed), k=10.0, b=1.9, t0=0.5)
+        k, b, k_el = wrist.estimate(R, W, R0, delta, 100.0)
+        assert abs(k / 10 - 1) < 0.02 and abs(b / 1.9 - 1) < 0.02 and abs(k_el / 10 - 1) < 0.02, seed
 
 
 def test_fit_joint_impedance_per_period_offsets(x64):
