@@ -37,6 +37,7 @@ __all__ = [
     "joint_stiffness",
     "joint_damping",
     "endpoint_impedance",
+    "directional_impedance",
     "synthesize_emg",
     "simulate_perturbation_trial",
     "RobotRig",
@@ -316,6 +317,21 @@ def endpoint_impedance(arm: HumanArm, q, cocontraction) -> Impedance:
         B=_map_to_endpoint(jac, joint_damping(arm, cocontraction)),
         K=_map_to_endpoint(jac, joint_stiffness(arm, cocontraction)),
     )
+
+
+def directional_impedance(imp: Impedance):
+    """Per-axis impedance seen when the hand is pushed along one axis and free in the others.
+
+    A force perturbation through a compliant robot (seed 003) lets the hand move off the pushed axis,
+    so a per-axis fit measures ``1 / (X^{-1})_ii`` rather than ``X_ii`` (exact for K in the quasi-static
+    limit; the same mapping is applied to M and B). A stiff position perturbation (seed 000) holds the
+    other axes, and the per-axis fit measures the diagonal ``X_ii``.
+
+    Returns:
+        ``(M, B, K)``, each ``(..., 3)``.
+    """
+    inv_diag = lambda m: 1.0 / jnp.diagonal(jnp.linalg.inv(m), axis1=-2, axis2=-1)  # noqa: E731
+    return inv_diag(imp.M), inv_diag(imp.B), inv_diag(imp.K)
 
 
 # --------------------------------------------------------------------------- sEMG synthesis

@@ -108,17 +108,22 @@ def test_extract_windows_flags_out_of_range():
     assert bool(inside[0]) and not bool(inside[1])
 
 
-def test_pulse_protocol_identifies_the_subject():
-    arm = H.default_subject()
+def test_pulse_protocol_measures_directional_stiffness():
+    """Force pulses through a compliant robot: per-axis K = 1 / (K^-1)_ii (the hand moves off-axis)."""
+    import equinox as eqx
+
+    arm = eqx.tree_at(lambda a: (a.reflex_gain, a.tremor_force, a.activation_jitter), H.default_subject(),
+                      (jnp.array(0.0), jnp.array(0.0), jnp.array(0.0)))
     q = jnp.asarray(H.POSTURE_ZHANG2025)
-    sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), 90.0)
-    rec = jax.jit(lambda k: H.simulate_perturbation_trial(k, arm, q, 0.3, sched))(jax.random.PRNGKey(1))
-    res = I.identify(rec)
-    assert np.all(np.asarray(res.count) >= 5)
-    # the thesis' pipeline (18 Hz low-pass, 260 ms window, voluntary correction inside) is biased;
-    # it must still land in the right range and order the axes like the truth
-    k_true = np.diag(np.asarray(rec.truth_K))
-    assert np.all(np.abs(np.asarray(res.K) / k_true - 1) < 0.6)
+    sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), 60.0)
+    quiet = H.SensorNoise(force=0.0, force_offset=0.0, position=0.0)
+    rec = jax.jit(lambda k: H.simulate_perturbation_trial(k, arm, q, 0.3, sched, noise=quiet))(
+        jax.random.PRNGKey(1))
+    _, _, k_dir = H.directional_impedance(H.Impedance(rec.truth_M, rec.truth_B, rec.truth_K))
+    res = I.identify(rec, rate=None, lowpass=None, savgol=0.015)
+    assert np.all(np.asarray(res.count) >= 3)
+    np.testing.assert_allclose(res.K, k_dir, rtol=0.03)
+    assert np.all(np.asarray(res.K) < 0.9 * np.diag(np.asarray(rec.truth_K)))
 
 
 def test_sin2_protocol_recovers_ground_truth_small_population():
