@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._checks import as_float_array, check_choice, check_finite, check_positive
+from ._checks import as_float_array, check_choice, check_finite, check_positive, is_concrete
 from . import signals
 
 __all__ = [
@@ -104,14 +104,17 @@ def _wls(cols, y, w, max_cond):
             ginv_f2 = ginv_f2 + gij * gij
     g_f2 = sum(G[i][j] ** 2 for i in range(p) for j in range(p))
     cond = jnp.sqrt(jnp.sqrt(g_f2 * ginv_f2))
-    resid = y - sum(beta[i][..., None] * cols[i] for i in range(p))
+    # Residual sums from the moments already formed (no further pass over the samples):
+    # ss_res = y'Wy - 2 beta'X'Wy + beta'X'WX beta, in the scaled coordinates b.
     n = jnp.full(y.shape[:-1], y.shape[-1], dtype) if w is None else jnp.sum(w, axis=-1)
     nn = jnp.maximum(n, 1.0)
-    mean_y = wsum(y) / nn
-    ss_tot = wsum((y - mean_y[..., None]) ** 2)
-    ss_res = wsum(resid**2)
-    mean_r = wsum(resid) / nn
-    var_r = ss_res - nn * mean_r**2
+    sum_y = wsum(y)
+    yy = wsum(y * y)
+    bgb = sum(b[i] * G[i][j] * b[j] for i in range(p) for j in range(p))
+    ss_res = jnp.maximum(yy - 2 * sum(b[i] * rhs[i] for i in range(p)) + bgb, 0.0)
+    ss_tot = jnp.maximum(yy - sum_y**2 / nn, 0.0)
+    sum_r = sum_y - sum(beta[i] * wsum(cols[i]) for i in range(p))
+    var_r = jnp.maximum(ss_res - sum_r**2 / nn, 0.0)
     safe_tot = jnp.where(ss_tot > 0, ss_tot, 1.0)
     r2 = jnp.where(ss_tot > 0, 1.0 - ss_res / safe_tot, jnp.nan)
     vaf = jnp.where(ss_tot > 0, 1.0 - var_r / safe_tot, jnp.nan)
@@ -178,8 +181,11 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
     cols = {"M": "acc", "B": "vel", "K": "disp"}
     used = [cols[p] for p in _MODELS[model]]
     if mask is None:
-        for name in ["force"] + used:
-            check_finite(name, arrays[name])
+        if all(is_concrete(arrays[name]) for name in ["force"] + used):
+            for name in ["force"] + used:
+                check_finite(name, arrays[name])
+        else:  # under jit: one pass (NaN and inf survive the sum); the message names all candidates
+            check_finite("force/acc/vel/disp", sum(arrays[name] for name in ["force"] + used))
         X = [arrays[c].astype(dtype) for c in used]
         y = arrays["force"].astype(dtype)
         w = None
