@@ -44,7 +44,7 @@ def main(argv=None):
 
     n_trials, duration = (1, 15.0) if args.quick else (3, 30.0)
     arm = human.default_subject()
-    bar = tqdm(total=2, desc="identification", unit="step")
+    bar = tqdm(total=3, desc="identification", unit="step")
     bar.set_postfix_str("compiling + simulating 9 trials" if not args.quick else "compiling + simulating")
     t0 = time.perf_counter()
     run = jax.jit(lambda k: protocols.zhang2025_protocol(k, arm, n_trials=n_trials, duration=duration))
@@ -54,16 +54,21 @@ def main(argv=None):
                                                             model="bk"))
     res_bk = jax.tree.map(np.asarray, run_bk(jax.random.PRNGKey(args.seed)))
     bar.update(1)
+    bar.set_postfix_str("window-length study")
+    ends = (0.1, 0.2, 0.4) if args.quick else (0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4)
+    windows, window_err = _window_study(arm, args.seed, n_trials, duration, ends)
+    bar.update(1)
     bar.set_postfix_str("plotting")
     levels = [0.1, 0.3, 0.5]
     K, B, S = res.K.mean(axis=1), res.B.mean(axis=1), res.S.mean(axis=1)
 
     lines = ["Table 1: endpoint impedance per activation level (K in N/m, B in N s/m);",
              "ours = M-B-K fit (eq. 6), eq7 = the paper's B-K fit on the same trials, truth = the subject",
+             "(nan: no window of that axis passed the QC gates)",
              f"{'level':>6} {'source':>8} " + " ".join(f"{h:>8}" for h in ("K_x", "K_y", "K_z", "B_x", "B_y", "B_z"))]
     for i, lv in enumerate(levels):
         rows = {"paper": PAPER_TABLE1[lv], "ours": list(K[i]) + list(B[i]),
-                "eq7": list(np.nanmean(res_bk.K, axis=1)[i]) + list(np.nanmean(res_bk.B, axis=1)[i]),
+                "eq7": list(_trial_mean(res_bk.K)[i]) + list(_trial_mean(res_bk.B)[i]),
                 "truth": list(res.true_K[i]) + list(res.true_B[i])}
         for name, vals in rows.items():
             lines.append(f"{int(lv * 100):>5}% {name:>8} " + " ".join(f"{v:8.2f}" for v in vals))
@@ -76,28 +81,89 @@ def main(argv=None):
     rel = lambda e, t: float(np.max(np.abs(e / t - 1)))  # noqa: E731
     lines += ["", f"max relative error vs truth: K {rel(K, res.true_K):.2%}, B {rel(B, res.true_B):.2%}, "
                   f"T_K {rel(res.emg_map.T_K, res.true_T_K):.2%}, K0 {rel(res.emg_map.K0, res.true_K0):.2%}"]
+    lines += ["", "Analysis window (30 % activation, M-B-K fit): median |relative error| vs window end",
+              f"{'end [ms]':>9} {'K':>7} {'B':>7} {'M':>7}"]
+    for wnd, err in zip(windows, window_err):
+        lines.append(f"{wnd * 1000:9.0f} " + " ".join(f"{e:7.1%}" for e in err))
     text = "\n".join(lines)
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     _plot(out / "emg_stiffness.png", res, levels)
+    _plot_windows(out / "window_length.png", windows, window_err)
     results = {
         "levels": levels, "S": S.tolist(), "K": K.tolist(), "B": B.tolist(),
         "true_K": res.true_K.tolist(), "true_B": res.true_B.tolist(),
         "T_K": res.emg_map.T_K.tolist(), "K0": res.emg_map.K0.tolist(),
         "true_T_K": res.true_T_K.tolist(), "true_K0": res.true_K0.tolist(),
         "paper_table1": PAPER_TABLE1, "paper_table2": PAPER_TABLE2,
-        "K_eq7": np.nanmean(res_bk.K, axis=1).tolist(), "B_eq7": np.nanmean(res_bk.B, axis=1).tolist(),
+        "K_eq7": _trial_mean(res_bk.K).tolist(), "B_eq7": _trial_mean(res_bk.B).tolist(),
         "M": res.M.mean(axis=1).tolist(), "true_M": res.true_M.tolist(),
         "accepted_windows": res.count.tolist(), "seconds": time.perf_counter() - t0,
+        "window_end_s": list(windows), "window_median_abs_rel_error_KBM": window_err,
         "quick": args.quick, "seed": args.seed,
     }
     atomic_write(out / "results.json", lambda tmp: Path(tmp).write_text(json.dumps(results, indent=2)))
     bar.update(1)
     bar.close()
     print(text)
-    print(f"\nwrote {out / 'results.json'} and {out / 'emg_stiffness.png'}")
+    print(f"\nwrote {out / 'results.json'}, {out / 'emg_stiffness.png'} and {out / 'window_length.png'}")
     return results
+
+
+def _trial_mean(x):
+    """Mean over trials, NaN where no trial had an accepted window (without numpy's warning)."""
+    ok = np.isfinite(x)
+    n = ok.sum(axis=1)
+    return np.where(n > 0, np.where(ok, x, 0.0).sum(axis=1) / np.maximum(n, 1), np.nan)
+
+
+def _window_study(arm, seed, n_trials, duration, ends, level=0.3):
+    """Identify the same trials with analysis windows ending 100-400 ms after the onset.
+
+    The voluntary correction starts ~100-140 ms after the onset, so longer windows mix it into the fit.
+    """
+    from jaxskill import human, identify, perturb
+
+    q = jax.numpy.asarray(human.POSTURE_ZHANG2025)
+    keys = jax.random.split(jax.random.PRNGKey(seed + 1000), n_trials)
+
+    def trial(k):
+        k_s, k_t = jax.random.split(k)
+        return human.simulate_perturbation_trial(k_t, arm, q, level, perturb.sin2_schedule(k_s, duration))
+
+    recs = jax.jit(jax.vmap(trial))(keys)
+    truth = [np.diag(np.asarray(getattr(recs, f"truth_{p}")[0])) for p in "KBM"]
+    errors = []
+    guard = identify.PROTOCOLS["sin2"]["guard"]
+    for end in ends:
+        fit = jax.jit(jax.vmap(lambda r: identify.identify(r, discard=5.0, window=end - guard)))(recs)
+        est = [np.nanmean(np.asarray(getattr(fit, p)), axis=0) for p in "KBM"]
+        errors.append([float(np.median(np.abs(e / t - 1))) for e, t in zip(est, truth)])
+    return ends, errors
+
+
+def _plot_windows(path, ends, errors):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxskill.io import atomic_write
+
+    err = np.asarray(errors) * 100
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for i, name in enumerate(("K", "B", "M")):
+        ax.plot(np.asarray(ends) * 1000, err[:, i], "o-", label=name)
+    ax.axvline(200, color="gray", ls=":", label="seed 000: first 200 ms")
+    ax.set_xlabel("analysis window end after onset (ms)")
+    ax.set_ylabel("median |relative error| (%)")
+    ax.set_title("Short windows: ill-conditioned; long: voluntary correction", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+    plt.close(fig)
 
 
 def _plot(path, res, levels):

@@ -1,0 +1,35 @@
+"""The experiments run end to end at --quick size and write every number they print."""
+
+import importlib.util
+import json
+import pathlib
+
+ROOT = pathlib.Path(__file__).parents[1]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "experiments" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_identification_quick(tmp_path):
+    res = _load("identification").main(["--quick", "--out", str(tmp_path)])
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["K"] == res["K"] and len(saved["K"]) == 3
+    assert (tmp_path / "emg_stiffness.png").stat().st_size > 10_000
+    assert (tmp_path / "window_length.png").stat().st_size > 10_000
+    # X and Y above Z, K rising with activation, as seed 000 Table 1
+    import numpy as np
+
+    K = np.asarray(saved["K"])
+    assert np.all(np.diff(K, axis=0) > 0) and np.all(K[:, 2] < K[:, :2].min(axis=1))
+
+
+def test_wrist_tooling(tmp_path):
+    res = _load("wrist_tooling").main(["--out", str(tmp_path)])
+    assert abs(res["robot"]["k"] / 10 - 1) < 0.02 and abs(res["robot"]["b"] / 1.9 - 1) < 0.02
+    emg = [res["human"][f]["emg"] for f in (3, 5, 7, 9)]
+    k = [res["human"][f]["ours"] for f in (3, 5, 7, 9)]
+    assert all(x < y for x, y in zip(emg, emg[1:])) and all(x < y for x, y in zip(k, k[1:]))
