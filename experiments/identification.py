@@ -137,7 +137,7 @@ def _window_study(arm, seed, n_trials, duration, ends, level=0.3):
     errors = []
     guard = identify.PROTOCOLS["sin2"]["guard"]
     for end in ends:
-        fit = jax.jit(jax.vmap(lambda r: identify.identify(r, discard=5.0, window=end - guard)))(recs)
+        fit = jax.jit(jax.vmap(lambda r, end=end: identify.identify(r, discard=5.0, window=end - guard)))(recs)
         est = [np.nanmean(np.asarray(getattr(fit, p)), axis=0) for p in "KBM"]
         errors.append([float(np.median(np.abs(e / t - 1))) for e, t in zip(est, truth)])
     return ends, errors

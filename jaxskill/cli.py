@@ -71,7 +71,8 @@ def _identify(args) -> int:
     print(f"{'axis':>5} {'n':>4} {'M [kg]':>9} {'B [N s/m]':>10} {'K [N/m]':>9}" +
           (f" {'true K':>9}" if rec.has_truth else ""))
     for a in range(3):
-        line = f"{'XYZ'[a]:>5} {int(res.count[a]):>4} {float(res.M[a]):9.3f} {float(res.B[a]):10.2f} {float(res.K[a]):9.1f}"
+        line = (f"{'XYZ'[a]:>5} {int(res.count[a]):>4} {float(res.M[a]):9.3f} {float(res.B[a]):10.2f} "
+                f"{float(res.K[a]):9.1f}")
         if rec.has_truth:
             line += f" {float(rec.truth_K[a, a]):9.1f}"
         print(line)

@@ -175,7 +175,8 @@ def sample_population(key, n: int, n_channels: int = _N_CHANNELS) -> HumanArm:
 
     Anthropometry follows height ~ N(1.75, 0.07) m and body mass ~ N(72, 10) kg (clipped to plausible
     bounds); joint stiffness and damping scale per joint by a log-normal factor (sd 0.2); sEMG MVIC
-    amplitudes are log-uniform in 0.2-0.6 mV per channel (electrode noise 0.5-1.5 uV); behaviour parameters vary uniformly.
+    amplitudes are log-uniform in 0.2-0.6 mV per channel (electrode noise 0.5-1.5 uV); behaviour
+    parameters vary uniformly.
     """
     if not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}.")

@@ -24,8 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._checks import as_float_array, check_choice, check_finite, check_positive, is_concrete
 from . import signals
+from ._checks import as_float_array, check_choice, check_finite, check_positive, is_concrete
 
 __all__ = [
     "ImpedanceFit",

@@ -18,7 +18,7 @@ def test_population_identification_meets_targets():
     run = jax.jit(jax.vmap(lambda k, a: protocols.zhang2025_protocol(k, a)))
     keys = jax.random.split(jax.random.PRNGKey(101), n)
     # in chunks, to bound memory (each trial holds 30 s of 8-channel sEMG at 1 kHz)
-    chunks = [run(keys[i:i + 10], jax.tree.map(lambda x: x[i:i + 10], arms)) for i in range(0, n, 10)]
+    chunks = [run(keys[i:i + 10], jax.tree.map(lambda x, i=i: x[i:i + 10], arms)) for i in range(0, n, 10)]
     r = jax.tree.map(lambda *x: np.concatenate(x), *chunks)
     rel = lambda est, tru: np.abs(np.asarray(est) / np.asarray(tru) - 1)  # noqa: E731
     errors = {
