@@ -17,3 +17,14 @@ def x64():
 
 def assert_close(a, b, rtol, atol=0.0):
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=atol)
+
+
+def quiet_subject():
+    """The default subject without tremor, voluntary correction or activation jitter."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from jaxskill import human
+
+    return eqx.tree_at(lambda a: (a.reflex_gain, a.tremor_force, a.activation_jitter), human.default_subject(),
+                       (jnp.array(0.0), jnp.array(0.0), jnp.array(0.0)))

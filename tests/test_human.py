@@ -67,12 +67,11 @@ def test_impedance_grad_wrt_cocontraction_matches_fd():
 
 def test_trial_simulation_force_satisfies_hand_dynamics(x64):
     """Noise-free, no tremor/correction: the measured force is M a + B v + K e of the true matrices."""
-    import equinox as eqx
+    from conftest import quiet_subject
 
     from jaxskill import perturb
 
-    arm = eqx.tree_at(lambda a: (a.reflex_gain, a.tremor_force, a.activation_jitter), H.default_subject(),
-                      (jnp.array(0.0), jnp.array(0.0), jnp.array(0.0)))
+    arm = quiet_subject()
     sched = perturb.sin2_schedule(jax.random.PRNGKey(0), 3.0)
     q = jnp.asarray(H.POSTURE_ZHANG2025, jnp.float64)
     rec = H.simulate_perturbation_trial(jax.random.PRNGKey(1), arm, q, 0.3, sched,

@@ -110,10 +110,9 @@ def test_extract_windows_flags_out_of_range():
 
 def test_pulse_protocol_measures_directional_stiffness():
     """Force pulses through a compliant robot: per-axis K = 1 / (K^-1)_ii (the hand moves off-axis)."""
-    import equinox as eqx
+    from conftest import quiet_subject
 
-    arm = eqx.tree_at(lambda a: (a.reflex_gain, a.tremor_force, a.activation_jitter), H.default_subject(),
-                      (jnp.array(0.0), jnp.array(0.0), jnp.array(0.0)))
+    arm = quiet_subject()
     q = jnp.asarray(H.POSTURE_ZHANG2025)
     sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), 60.0)
     quiet = H.SensorNoise(force=0.0, force_offset=0.0, position=0.0)
