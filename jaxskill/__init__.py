@@ -3,9 +3,10 @@
 Modules: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskill.perturb`
 (perturbation schedules), :mod:`jaxskill.human` (synthetic human population and perturbation trials),
 :mod:`jaxskill.identify` (endpoint impedance, sEMG-to-stiffness, wrist tools), :mod:`jaxskill.io`
-(recordings on disk).
+(recordings on disk), :mod:`jaxskill.dmp` (dynamic movement primitives for motion and stiffness).
 """
 
+from . import dmp as dmp
 from . import human as human
 from . import identify as identify
 from . import io as io

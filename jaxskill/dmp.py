@@ -1,0 +1,293 @@
+"""Discrete dynamic movement primitives for motion and stiffness, in JAX.
+
+All three formulations share the canonical system ``s(t) = exp(-alpha_z t / tau)`` (seed 000 eq. 2,
+seed 002 eq. 12; ``s(tau) = 0.01``) and a critically damped transformation system written for the
+position ``x`` of each channel as
+
+    ``tau^2 xdd = K (g - x) - D tau xd + A(s)``,  with ``D = 2 sqrt(K)``,
+
+where the forcing acceleration ``A`` differs:
+
+* ``"park"`` (seed 000 eq. 1, Park et al. 2008): ``A = -K (g - x0) s + K f(s)``;
+* ``"ijspeert"`` (seed 002 eq. 10): ``A = (g - x0) f(s)``; the forcing term vanishes when the start
+  equals the goal;
+* ``"movement_primitives"``: the ``DMP`` class of the movement_primitives package: ``K = 156.25``
+  (alpha_y = 25, beta_y = 6.25), ``A = f(s)``, derivatives by ``numpy.gradient`` with zero final velocity
+  and acceleration, one ridge solve through a pseudo-inverse, and its Euler (1 ms sub-steps) and RK4
+  integrators, so trajectories match that package.
+
+``f(s) = s sum_i w_i psi_i(s) / sum_i psi_i(s)`` (seed 002 eq. 13-14; seed 000 eq. 3 with the phase
+factor that makes the forcing term vanish at the goal), ``psi_i(s) = exp(-h_i (s - c_i)^2)``, centres at
+equally spaced times, widths so that neighbouring kernels overlap at 0.8. Seed 000's eq. 4 divides the
+target by ``(g - x0)``, which belongs to the Ijspeert form; for the Park form the consistent target is
+``f = (tau^2 xdd + D tau xd - K (g - x)) / K + (g - x0) s``, used here.
+
+A demonstration of motion and stiffness is one multi-channel DMP (seed 002 eq. 18-20): channels share
+the phase, so they stay synchronized under any change of duration.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._checks import as_float_array, check_choice, check_finite, check_positive, is_concrete
+
+__all__ = ["DMP", "fit", "rollout", "basis", "phase", "scale_channels", "FORMULATIONS"]
+
+FORMULATIONS = ("park", "ijspeert", "movement_primitives")
+_ALPHA_Z = -math.log(0.01)
+_OVERLAP = 0.8
+_MP_K = 25.0 * 6.25
+
+
+class DMP(eqx.Module):
+    """A fitted DMP.
+
+    Attributes:
+        weights: ``(D, N)`` forcing-term weights.
+        start: ``(D,)`` start position.
+        goal: ``(D,)`` goal position.
+        tau: duration in s (scalar).
+        stiffness: ``(D,)`` transformation-system stiffness ``K`` (damping is ``2 sqrt(K)``).
+        formulation: ``"park"``, ``"ijspeert"`` or ``"movement_primitives"`` (static).
+        overlap: value of a kernel at its neighbours' centres (static; sets the widths).
+    """
+
+    weights: Float[Array, "D N"]
+    start: Float[Array, " D"]
+    goal: Float[Array, " D"]
+    tau: Float[Array, ""]
+    stiffness: Float[Array, " D"]
+    formulation: str = eqx.field(static=True)
+    overlap: float = eqx.field(static=True, default=0.8)
+
+    @property
+    def n_basis(self) -> int:
+        return self.weights.shape[-1]
+
+
+def phase(t, tau):
+    """Canonical system ``s(t) = exp(-alpha_z t / tau)`` with ``s(tau) = 0.01``."""
+    return jnp.exp(-_ALPHA_Z * jnp.asarray(t) / tau)
+
+
+def _centres_widths(n_basis: int, overlap: float = _OVERLAP):
+    """Kernel centres in phase at equally spaced times in [0, tau], and widths (independent of tau)."""
+    c = np.exp(-_ALPHA_Z * np.linspace(0.0, 1.0, n_basis))
+    h = np.empty(n_basis)
+    h[:-1] = -math.log(overlap) / np.diff(c) ** 2
+    h[-1] = h[-2]
+    return c, h
+
+
+def basis(s, n_basis: int, overlap: float = _OVERLAP):
+    """Phase-weighted normalized kernels ``s psi_i(s) / sum_j psi_j(s)``, shape ``s.shape + (N,)``."""
+    c, h = _centres_widths(n_basis, overlap)
+    s = jnp.asarray(s)
+    psi = jnp.exp(-jnp.asarray(h, s.dtype) * (s[..., None] - jnp.asarray(c, s.dtype)) ** 2)
+    return s[..., None] * psi / jnp.sum(psi, axis=-1, keepdims=True)
+
+
+def _forcing_amplitude(formulation, k, start, goal):
+    """``A(s) = scale * (s Phi w) + offset * s`` per channel: returns (scale, offset)."""
+    if formulation == "park":
+        return k, -k * (goal - start)
+    if formulation == "ijspeert":
+        return goal - start, jnp.zeros_like(goal)
+    return jnp.ones_like(goal), jnp.zeros_like(goal)
+
+
+def _gradient(y, dt):
+    """``numpy.gradient`` along axis 0 (central inside, one-sided at the ends)."""
+    inner = (y[2:] - y[:-2]) / (2 * dt)
+    return jnp.concatenate([(y[1:2] - y[:1]) / dt, inner, (y[-1:] - y[-2:-1]) / dt], axis=0)
+
+
+def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: float = 0.0,
+        method: str = "ridge", stiffness: float | None = None, overlap: float | None = None) -> DMP:
+    """Fit a DMP to one demonstration ``y`` ``(T, D)`` sampled every ``dt`` seconds.
+
+    Args:
+        y: demonstration, ``(T, D)`` (or ``(T,)`` for one channel); vmap for many demonstrations.
+        dt: sample period, s.
+        n_basis: number of kernels N.
+        formulation: ``"park"``, ``"ijspeert"`` or ``"movement_primitives"``.
+        reg: ridge regularization (>= 0).
+        method: ``"ridge"`` (one regularized least-squares solve for all kernels) or ``"lwr"``
+            (locally weighted regression, seed 000: each weight fitted independently with its kernel as
+            the weighting).
+        stiffness: transformation-system ``K`` (default 156.25, movement_primitives' alpha_y * beta_y;
+            ignored for that formulation).
+        overlap: kernel value at the neighbouring centres (default 0.8 for ridge, as movement_primitives;
+            0.1 for LWR, whose independent local fits need narrow kernels).
+
+    Returns:
+        A :class:`DMP` with ``tau = (T - 1) dt``.
+    """
+    check_choice("formulation", formulation, set(FORMULATIONS))
+    check_choice("method", method, {"ridge", "lwr"})
+    check_positive("dt", dt)
+    if reg < 0:
+        raise ValueError(f"reg must be >= 0, got {reg}.")
+    if not isinstance(n_basis, (int, np.integer)) or n_basis < 2:
+        raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}.")
+    y = as_float_array("y", y, min_ndim=1)
+    if y.ndim == 1:
+        y = y[:, None]
+    if y.ndim != 2:
+        raise ValueError(f"y must have shape (T, D); vmap over demonstrations; got {y.shape}.")
+    n = y.shape[0]
+    if n < max(n_basis, 3):
+        raise ValueError(f"y has {n} samples, fewer than n_basis = {n_basis} (and at least 3 are needed).")
+    check_finite("y", y)
+    if formulation == "movement_primitives" and method != "ridge":
+        raise ValueError("formulation 'movement_primitives' uses one ridge solve; pass method='ridge'.")
+    k = jnp.full(y.shape[1], _MP_K if (stiffness is None or formulation == "movement_primitives")
+                 else float(stiffness), y.dtype)
+    tau = jnp.asarray((n - 1) * dt, y.dtype)
+    start, goal = y[0], y[-1]
+    if formulation == "ijspeert" and is_concrete(y):
+        same = np.isclose(np.asarray(goal), np.asarray(start), rtol=0, atol=1e-9 * (1 + np.abs(np.asarray(goal))))
+        if np.any(same):
+            warnings.warn(
+                f"ijspeert DMP: start equals goal on channel(s) {np.flatnonzero(same).tolist()}; the forcing "
+                "term (g - x0) f(s) vanishes there, so the shape cannot be learned (its weights are set to "
+                "0 and the channel rolls out as a constant). Use formulation='park' or "
+                "'movement_primitives' for such channels.", stacklevel=2)
+    yd = _gradient(y, dt).at[-1].set(0.0)
+    ydd = _gradient(yd, dt).at[-1].set(0.0)
+    d = 2.0 * jnp.sqrt(k)
+    force = tau**2 * ydd - k * (goal - y) + d * tau * yd  # = A(s), (T, D)
+    s = phase(jnp.arange(n, dtype=y.dtype) * dt, tau)
+    scale, offset = _forcing_amplitude(formulation, k, start, goal)
+    target = force - offset * s[:, None]
+    if overlap is None:
+        overlap = _OVERLAP if method == "ridge" else 0.1
+    if formulation == "movement_primitives" and overlap != _OVERLAP:
+        raise ValueError(f"formulation 'movement_primitives' uses overlap {_OVERLAP}, got {overlap}.")
+    if not 0 < overlap < 1:
+        raise ValueError(f"overlap must lie in (0, 1), got {overlap}.")
+    X = basis(s, n_basis, overlap)  # (T, N)
+    if method == "ridge":
+        if formulation == "movement_primitives":
+            # its solve: pinv(X^T X + reg I) X^T F
+            w = (jnp.linalg.pinv(X.T @ X + reg * jnp.eye(n_basis, dtype=y.dtype)) @ (X.T @ target)).T
+        else:
+            w = jnp.linalg.solve(X.T @ X + (reg + 1e-10) * jnp.eye(n_basis, dtype=y.dtype), X.T @ target).T
+    else:
+        # LWR: w_i = sum_t psi_i s a F / sum_t psi_i (s a)^2 with the unnormalized kernel as the weighting
+        c, h = _centres_widths(n_basis, overlap)
+        psi = jnp.exp(-jnp.asarray(h, y.dtype) * (s[:, None] - jnp.asarray(c, y.dtype)) ** 2)  # (T, N)
+        w = (jnp.einsum("tn,t,td->dn", psi, s, target)
+             / (jnp.einsum("tn,t->n", psi, s * s)[None, :] + reg))
+    # a forcing scale that is zero up to rounding (ijspeert with start == goal) would blow the weights up
+    usable = jnp.abs(scale) > 1e-6 * (jnp.max(jnp.abs(y), axis=0) + jnp.ptp(y, axis=0))
+    w = jnp.where(usable[:, None], w / jnp.where(usable, scale, 1.0)[:, None], 0.0)
+    return DMP(w, start, goal, tau, k, formulation, overlap)
+
+
+def scale_channels(dmp: DMP, factor, channels=None) -> DMP:
+    """Scale channels (e.g. the stiffness channels) by ``factor``: start, goal and shape together.
+
+    The rolled-out channel becomes ``factor`` times the original (the transformation system is linear),
+    seed 000's generalization by a stiffness scale.
+    """
+    factor = jnp.asarray(factor, dmp.goal.dtype)
+    mask = jnp.ones(dmp.goal.shape, bool) if channels is None else jnp.zeros(dmp.goal.shape, bool).at[
+        jnp.asarray(channels)].set(True)
+    f = jnp.where(mask, factor, 1.0)
+    w_scale = f if dmp.formulation != "ijspeert" else jnp.ones_like(f)
+    return eqx.tree_at(lambda m: (m.weights, m.start, m.goal), dmp,
+                       (dmp.weights * w_scale[:, None], dmp.start * f, dmp.goal * f))
+
+
+def _acceleration(dmp, x, xd, s, start, goal, tau, k):
+    scale, offset = _forcing_amplitude(dmp.formulation, k, start, goal)
+    f = basis(s, dmp.n_basis, dmp.overlap) @ dmp.weights.T  # (D,)
+    a = scale * f + offset * s
+    return (k * (goal - x) - 2.0 * jnp.sqrt(k) * tau * xd + a) / tau**2
+
+
+def rollout(dmp: DMP, n_steps: int, dt: float, *, start=None, goal=None, tau=None, method: str = "rk4",
+            int_dt: float = 0.001):
+    """Integrate a DMP from rest at ``start`` for ``n_steps`` samples ``dt`` apart (``lax.scan``).
+
+    Args:
+        dmp: fitted :class:`DMP`.
+        n_steps: number of output samples (the first is the start state).
+        dt: output sample period, s.
+        start, goal: new start / goal ``(D,)`` (generalization), default the demonstration's.
+        tau: new duration in s (time scaling; all channels stay in phase), default the demonstration's.
+        method: ``"rk4"`` or ``"euler"`` (Euler with ``int_dt`` sub-steps, as movement_primitives).
+
+    Returns:
+        ``(x, xd, xdd)``, each ``(n_steps, D)``: position, velocity (per s) and acceleration.
+
+    Differentiable w.r.t. the weights, start, goal and tau.
+    """
+    check_choice("method", method, {"rk4", "euler"})
+    check_positive("dt", dt)
+    if not isinstance(n_steps, (int, np.integer)) or n_steps < 2:
+        raise ValueError(f"n_steps must be an integer >= 2, got {n_steps!r}.")
+    dtype = dmp.goal.dtype
+    start = dmp.start if start is None else jnp.asarray(start, dtype)
+    goal = dmp.goal if goal is None else jnp.asarray(goal, dtype)
+    tau = dmp.tau if tau is None else jnp.asarray(tau, dtype)
+    for name, v in (("start", start), ("goal", goal)):
+        if v.shape != dmp.goal.shape:
+            raise ValueError(f"{name} must have shape {dmp.goal.shape}, got {v.shape}.")
+    if is_concrete(tau) and not float(tau) > 0:
+        raise ValueError(f"tau must be positive, got {float(tau)}.")
+    k = dmp.stiffness
+    acc = lambda x, xd, t: _acceleration(dmp, x, xd, phase(t, tau), start, goal, tau, k)  # noqa: E731
+    # movement_primitives evaluates the phase of an RK4 step at (t_end, t_end + dt/2, t_end + dt);
+    # reproduce that for its formulation, use the textbook (t, t + dt/2, t + dt) otherwise.
+    lag = dt if dmp.formulation == "movement_primitives" else 0.0
+
+    def rk4(carry, t_prev):
+        x, xd = carry
+        t0 = t_prev + lag
+        k0 = acc(x, xd, t0)
+        c1 = xd + 0.5 * dt * k0
+        k1 = acc(x + 0.5 * dt * xd, c1, t0 + 0.5 * dt)
+        c2 = xd + 0.5 * dt * k1
+        k2 = acc(x + 0.5 * dt * c1, c2, t0 + 0.5 * dt)
+        c3 = xd + dt * k2
+        k3 = acc(x + dt * c2, c3, t0 + dt)
+        x_new = x + dt * (xd + dt / 6.0 * (k0 + k1 + k2))
+        xd_new = xd + dt / 6.0 * (k0 + 2 * k1 + 2 * k2 + k3)
+        return (x_new, xd_new), None
+
+    n_sub = max(1, int(round(dt / int_dt)))
+    h = dt / n_sub
+
+    def euler(carry, t_prev):
+        def sub(c, j):
+            x, xd = c
+            xdd = acc(x, xd, t_prev + (j + 1) * h)
+            xd = xd + h * xdd
+            return (x + h * xd, xd), None
+
+        return jax.lax.scan(sub, carry, jnp.arange(n_sub, dtype=dtype))[0], None
+
+    step = rk4 if method == "rk4" else euler
+
+    def outer(carry, t_prev):
+        new, _ = step(carry, t_prev)
+        return new, new
+
+    times = jnp.arange(n_steps - 1, dtype=dtype) * dt
+    init = (start, jnp.zeros_like(start))
+    _, (xs, xds) = jax.lax.scan(outer, init, times)
+    x = jnp.concatenate([start[None], xs], axis=0)
+    xd = jnp.concatenate([jnp.zeros_like(start)[None], xds], axis=0)
+    t_all = jnp.arange(n_steps, dtype=dtype) * dt
+    xdd = jax.vmap(acc)(x, xd, t_all)
+    return x, xd, xdd
