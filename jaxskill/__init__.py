@@ -7,6 +7,7 @@ Modules: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskil
 """
 
 from . import dmp as dmp
+from . import gmm as gmm
 from . import human as human
 from . import identify as identify
 from . import io as io
