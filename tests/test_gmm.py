@@ -10,7 +10,7 @@ def _mixture(n=3000, seed=0):
     rng = np.random.default_rng(seed)
     means = np.array([[0.0, 0.0, 1.0], [3.0, 1.0, -1.0], [-2.0, 4.0, 0.5]])
     covs = []
-    for k in range(3):
+    for _ in range(3):
         a = rng.normal(size=(3, 3)) * 0.4
         covs.append(a @ a.T + 0.2 * np.eye(3))
     weights = np.array([0.5, 0.3, 0.2])
