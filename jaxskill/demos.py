@@ -1,0 +1,131 @@
+"""Synthetic demonstrations of the source documents' tasks, from the synthetic human.
+
+:func:`pushing_demonstrations` is seed 001's push-push task: the hand approaches a spring-loaded button,
+pushes it to depth, backs off, moves on to a free bottle and pushes it along the table, then retreats.
+Per demonstration the segment durations vary; the stiffness comes from the subject's sEMG (activation
+rises ahead of each push, the sEMG is synthesized, processed by seed 000's pipeline and mapped with the
+subject's K = T_K S + K0), so it is low near the targets and high while pushing, as is the force.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float
+
+from . import human, signals
+
+__all__ = ["Demonstrations", "pushing_demonstrations", "minimum_jerk"]
+
+
+class Demonstrations(eqx.Module):
+    """A padded batch of demonstrations: ``position``, ``velocity``, ``stiffness``, ``force`` each
+    ``(M, T, d)`` (m, m/s, N/m, N), ``mask`` ``(M, T)`` True on real samples, ``dt`` in s (static), and
+    ``boundaries`` ``(M, S + 1)`` segment boundaries in samples (the ground truth of the phases)."""
+
+    position: Float[Array, "M T d"]
+    velocity: Float[Array, "M T d"]
+    stiffness: Float[Array, "M T d"]
+    force: Float[Array, "M T d"]
+    mask: Bool[Array, "M T"]
+    boundaries: Array
+    dt: float = eqx.field(static=True)
+
+
+def minimum_jerk(u):
+    """Minimum-jerk profile ``10 u^3 - 15 u^4 + 6 u^5`` on ``u`` in [0, 1]."""
+    u = jnp.clip(u, 0.0, 1.0)
+    return 10 * u**3 - 15 * u**4 + 6 * u**5
+
+
+# (waypoint (x, y) at the end of the segment [m], nominal duration [s], activation, contact kind);
+# x is the pushing direction along the table, y sideways from the button to the bottle.
+_PUSH_SEGMENTS = (
+    ((0.20, 0.00), 1.2, 0.05, "free"),    # reach the button
+    ((0.225, 0.00), 0.8, 0.35, "button"),  # push it 25 mm against its spring
+    ((0.15, 0.08), 0.7, 0.05, "free"),    # back off towards the bottle's line
+    ((0.35, 0.15), 1.2, 0.05, "free"),    # move to the bottle
+    ((0.41, 0.15), 1.0, 0.30, "bottle"),  # push the bottle 60 mm along the table
+    ((0.30, 0.25), 0.8, 0.05, "free"),    # retreat
+)
+_BUTTON = dict(contact=0.20, stiffness=400.0, preload=3.0)
+_BOTTLE = dict(contact=0.35, friction=2.5, mass=0.6)
+
+
+def pushing_demonstrations(key, n_demos: int = 15, *, dt: float = 0.01, emg_fs: float = 1000.0,
+                           jitter: float = 0.15, arm: human.HumanArm | None = None) -> Demonstrations:
+    """Seed 001's push-push demonstrations in the table plane, padded to one length.
+
+    ``position`` and ``velocity`` are ``(M, T, 2)`` (x along the push, y sideways); ``stiffness`` and
+    ``force`` are ``(M, T, 1)`` along the push.
+
+    Args:
+        key: PRNG key.
+        n_demos: number of demonstrations (15 in seed 001).
+        dt: sample period of the demonstrations, s.
+        emg_fs: sEMG synthesis rate, Hz.
+        jitter: relative spread of each segment's duration.
+        arm: demonstrator (default: the built-in subject); its X-axis sEMG-to-stiffness map is used.
+    """
+    arm = human.default_subject() if arm is None else arm
+    q = jnp.asarray(human.POSTURE_ZHANG2025)
+    t_k = jnp.diag(jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c).K)(0.0))[0]
+    k0 = human.endpoint_impedance(arm, q, 0.0).K[0, 0]
+    nominal = np.array([s[1] for s in _PUSH_SEGMENTS])
+    n_max = int(np.ceil(nominal.sum() * (1 + 2 * jitter) / dt)) + 1
+    k_ref, k_demos = jax.random.split(key)
+    from .protocols import reference_emg
+
+    rest, mvic = reference_emg(k_ref, arm, emg_fs, duration=10.0)
+    rest_lvl = signals.emg_envelope_levels(rest, emg_fs)
+    mvic_lvl = signals.emg_envelope_levels(mvic, emg_fs)
+
+    out = [_one_push(k, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl)
+           for k in jax.random.split(k_demos, n_demos)]
+    stack = lambda i: jnp.stack([o[i] for o in out])  # noqa: E731
+    return Demonstrations(stack(0), stack(1), stack(2), stack(3), stack(4), stack(5), float(dt))
+
+
+def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
+    k_dur, k_emg, k_force, k_pos = jax.random.split(key, 4)
+    nominal = np.array([s[1] for s in _PUSH_SEGMENTS])
+    scale = 1 + jitter * np.asarray(jax.random.uniform(k_dur, (len(nominal),), minval=-1, maxval=1))
+    durations = nominal * scale
+    edges = np.concatenate([[0.0], np.cumsum(durations)])
+    n = int(round(edges[-1] / dt)) + 1
+    t = np.arange(n) * dt
+    seg = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(durations) - 1)
+    ends = np.array([s[0] for s in _PUSH_SEGMENTS])
+    starts = np.concatenate([np.zeros((1, 2)), ends[:-1]])
+    u = (t - edges[seg]) / durations[seg]
+    pos2 = starts[seg] + (ends[seg] - starts[seg]) * np.asarray(minimum_jerk(jnp.asarray(u)))[:, None]
+    vel2 = np.gradient(pos2, dt, axis=0)
+    pos, vel = pos2[:, 0], vel2[:, 0]
+    acc = np.gradient(vel, dt)
+    kinds = np.array([s[3] for s in _PUSH_SEGMENTS])[seg]
+    force = np.zeros(n)
+    # the button's spring pushes back while it is pressed and follows the hand out until it is released
+    button = ((kinds == "button") | ((seg == 2) & (pos >= _BUTTON["contact"]))) & (pos >= _BUTTON["contact"])
+    force[button] = _BUTTON["preload"] + _BUTTON["stiffness"] * (pos[button] - _BUTTON["contact"])
+    bottle = kinds == "bottle"
+    force[bottle] = _BOTTLE["friction"] * np.tanh(vel[bottle] / 0.01) + _BOTTLE["mass"] * acc[bottle]
+    # activation leads each push by ~0.2 s and relaxes after it (smooth steps)
+    act_target = np.array([s[2] for s in _PUSH_SEGMENTS])[seg]
+    n_e = int(round(edges[-1] * emg_fs)) + 1
+    t_e = np.arange(n_e) / emg_fs
+    act = np.interp(t_e + 0.2, t, act_target)
+    act = np.asarray(signals.sosfiltfilt(signals.butter(2, 2.0, emg_fs), jnp.asarray(act)))
+    emg = human.synthesize_emg(k_emg, arm, jnp.asarray(np.clip(act, 0.0, 1.0)), emg_fs)
+    s_level = signals.emg_envelope(emg, emg_fs, pipeline="zhang2025", rest=rest_lvl, mvic=mvic_lvl)
+    stiff_e = t_k * s_level + k0
+    stiff = np.interp(t, t_e, np.asarray(stiff_e))
+    # the force sensor and the camera are noisy
+    force = force + 0.1 * np.asarray(jax.random.normal(k_force, (n,)))
+    pos2 = pos2 + 5e-4 * np.asarray(jax.random.normal(k_pos, (n, 2)))
+    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], n_max - n, axis=0)])  # noqa: E731
+    mask = np.arange(n_max) < n
+    bounds = np.round(edges / dt).astype(np.int32)
+    return (jnp.asarray(pad(pos2)), jnp.asarray(pad(vel2)), jnp.asarray(pad(stiff[:, None])),
+            jnp.asarray(pad(force[:, None])), jnp.asarray(mask), jnp.asarray(bounds))

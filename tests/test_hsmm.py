@@ -1,0 +1,119 @@
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from jaxskill import hsmm as S
+
+
+def _tiny(k, t_max, seed=0):
+    rng = np.random.default_rng(seed)
+    trans = rng.uniform(0.2, 1.0, (k, k)) * (1 - np.eye(k))
+    trans /= trans.sum(1, keepdims=True)
+    init = rng.dirichlet(np.ones(k))
+    means = rng.normal(size=(k, 2))
+    covs = np.stack([np.eye(2) * rng.uniform(0.5, 1.5) for _ in range(k)])
+    return S.HSMM(jnp.asarray(init), jnp.asarray(trans), jnp.asarray(rng.uniform(1, 3, k)),
+                  jnp.asarray(rng.uniform(0.5, 1.5, k)), jnp.asarray(means), jnp.asarray(covs), t_max)
+
+
+def _brute_alpha(model, x):
+    k, tm = model.n_states, model.t_max
+    pd = np.exp(np.asarray(S.duration_logpmf(model)))  # (tm, K)
+    b = np.stack([multivariate_normal(np.asarray(model.means[i]), np.asarray(model.covariances[i])).pdf(x)
+                  for i in range(k)], axis=1)  # (T, K)
+    init, trans = np.asarray(model.init), np.asarray(model.trans)
+    n = len(x)
+    alpha = np.zeros((n, k))
+    for t in range(1, n + 1):
+        for n_seg in range(1, t + 1):
+            for durs in itertools.product(range(1, tm + 1), repeat=n_seg):
+                if sum(durs) != t:
+                    continue
+                for states in itertools.product(range(k), repeat=n_seg):
+                    p = init[states[0]]
+                    pos = 0
+                    for j, (s, d) in enumerate(zip(states, durs)):
+                        if j > 0:
+                            p *= trans[states[j - 1], s]
+                        p *= pd[d - 1, s] * np.prod(b[pos:pos + d, s])
+                        pos += d
+                    alpha[t - 1, states[-1]] += p
+    return alpha
+
+
+@pytest.mark.parametrize("k,t_max,n", [(2, 3, 6), (3, 2, 5), (3, 4, 6)])
+def test_forward_equals_brute_force(x64, k, t_max, n):
+    model = _tiny(k, t_max, seed=k + n)
+    x = np.random.default_rng(1).normal(size=(n, 2))
+    log_alpha, h = S.forward(model, x)
+    want = _brute_alpha(model, x)
+    np.testing.assert_allclose(np.exp(np.asarray(log_alpha)), want, rtol=1e-10, atol=1e-300)
+    np.testing.assert_allclose(h, want / want.sum(1, keepdims=True), rtol=1e-10)
+
+
+def _pushing(n_demos=15, seed=0):
+    from jaxskill.demos import pushing_demonstrations
+
+    return pushing_demonstrations(jax.random.PRNGKey(seed), n_demos)
+
+
+def test_em_is_monotone_and_hsmm_gmr_reproduces_pushing(x64):
+    """P([x, xd], k, F): conditioning on the reference position and velocity (both known along the path)
+    resolves where a push ends; the forward variable alone, on position, lags the release."""
+    demos = _pushing()
+    data = jnp.concatenate([demos.position, demos.velocity, demos.stiffness, demos.force], axis=-1)
+    model, info = S.fit_hsmm(jax.random.PRNGKey(0), data, 8, mask=demos.mask, n_iter=40)
+    ll = np.asarray(info.log_likelihood)
+    assert np.all(np.diff(ll) >= -1e-9 * np.abs(ll[1:])), np.diff(ll).min()
+    errs = []
+    for m in range(data.shape[0]):
+        length = int(demos.mask[m].sum())
+        ref = jnp.concatenate([demos.position[m, :length], demos.velocity[m, :length]], axis=-1)
+        mean, _, _ = S.hsmm_gmr(model, ref, [0, 1, 2, 3], [4, 5])
+        for j, target in enumerate((demos.stiffness[m, :length, 0], demos.force[m, :length, 0])):
+            errs.append(float(np.sqrt(np.mean((np.asarray(mean[:, j]) - np.asarray(target)) ** 2))
+                              / np.ptp(np.asarray(target))))
+    assert np.median(errs) < 0.10 and np.max(errs) < 0.2, (np.median(errs), np.max(errs))
+
+
+def test_modalities_one_call_and_duration_only_forward(x64):
+    demos = _pushing(6)
+    models = S.fit_modalities(jax.random.PRNGKey(0), demos.position,
+                              {"velocity": demos.velocity, "stiffness": demos.stiffness, "force": demos.force},
+                              6, mask=demos.mask, n_iter=20)
+    out = S.reproduce_modalities(models, demos.position[0, : int(demos.mask[0].sum())])
+    assert set(out) == {"velocity", "stiffness", "force"}
+    _, h = S.forward(models["stiffness"], None, n_steps=50)
+    assert h.shape == (50, 6) and np.allclose(np.asarray(h).sum(1), 1.0)
+    assert int(np.argmax(np.asarray(h[0]))) == int(np.argmax(np.asarray(models["stiffness"].init)))
+
+
+def test_jit_vmap():
+    model = _tiny(3, 4)
+    xs = jax.random.normal(jax.random.PRNGKey(0), (5, 20, 2))
+    la = jax.jit(jax.vmap(lambda x: S.forward(model, x)[0]))(xs)
+    np.testing.assert_allclose(la[3], S.forward(model, xs[3])[0], rtol=1e-5)
+    g = jax.grad(lambda mu: jax.nn.logsumexp(S.forward(eqx_replace(model, mu), xs[0])[0][-1]))(model.means)
+    assert np.all(np.isfinite(g))
+
+
+def eqx_replace(model, means):
+    import equinox as eqx
+
+    return eqx.tree_at(lambda m: m.means, model, means)
+
+
+def test_bad_input():
+    model = _tiny(2, 3)
+    with pytest.raises(ValueError, match="shape"):
+        S.forward(model, np.zeros((5, 3)))
+    with pytest.raises(ValueError, match="n_steps"):
+        S.forward(model, None)
+    with pytest.raises(ValueError, match="non-finite"):
+        S.forward(model, np.full((4, 2), np.nan))
+    with pytest.raises(ValueError, match="at least n_states"):
+        S.fit_hsmm(jax.random.PRNGKey(0), np.zeros((2, 3, 1)), 5)
