@@ -88,6 +88,14 @@ def pushing_demonstrations(key, n_demos: int = 15, *, dt: float = 0.01, emg_fs: 
     return Demonstrations(stack(0), stack(1), stack(2), stack(3), stack(4), stack(5), float(dt))
 
 
+@eqx.filter_jit
+def _emg_stiffness_level(key, arm, activation, emg_fs, rest_lvl, mvic_lvl):
+    """Smoothed activation -> synthesized sEMG -> seed 000's normalized envelope ``S``."""
+    act = jnp.clip(signals.sosfiltfilt(signals.butter(2, 2.0, emg_fs), activation), 0.0, 1.0)
+    emg = human.synthesize_emg(key, arm, act, emg_fs)
+    return signals.emg_envelope(emg, emg_fs, pipeline="zhang2025", rest=rest_lvl, mvic=mvic_lvl)
+
+
 def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     k_dur, k_emg, k_force, k_pos = jax.random.split(key, 4)
     nominal = np.array([s[1] for s in _PUSH_SEGMENTS])
@@ -113,14 +121,12 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     force[bottle] = _BOTTLE["friction"] * np.tanh(vel[bottle] / 0.01) + _BOTTLE["mass"] * acc[bottle]
     # activation leads each push by ~0.2 s and relaxes after it (smooth steps)
     act_target = np.array([s[2] for s in _PUSH_SEGMENTS])[seg]
-    n_e = int(round(edges[-1] * emg_fs)) + 1
+    # sEMG on a grid of the padded length, so every demonstration reuses one compiled computation
+    n_e = int(round((n_max - 1) * dt * emg_fs)) + 1
     t_e = np.arange(n_e) / emg_fs
     act = np.interp(t_e + 0.2, t, act_target)
-    act = np.asarray(signals.sosfiltfilt(signals.butter(2, 2.0, emg_fs), jnp.asarray(act)))
-    emg = human.synthesize_emg(k_emg, arm, jnp.asarray(np.clip(act, 0.0, 1.0)), emg_fs)
-    s_level = signals.emg_envelope(emg, emg_fs, pipeline="zhang2025", rest=rest_lvl, mvic=mvic_lvl)
-    stiff_e = t_k * s_level + k0
-    stiff = np.interp(t, t_e, np.asarray(stiff_e))
+    s_level = _emg_stiffness_level(k_emg, arm, jnp.asarray(act), emg_fs, rest_lvl, mvic_lvl)
+    stiff = np.interp(t, t_e, np.asarray(t_k * s_level + k0))
     # the force sensor and the camera are noisy
     force = force + 0.1 * np.asarray(jax.random.normal(k_force, (n,)))
     pos2 = pos2 + 5e-4 * np.asarray(jax.random.normal(k_pos, (n, 2)))

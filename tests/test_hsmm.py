@@ -69,14 +69,15 @@ def test_em_is_monotone_and_hsmm_gmr_reproduces_pushing(x64):
     model, info = S.fit_hsmm(jax.random.PRNGKey(0), data, 8, mask=demos.mask, n_iter=40)
     ll = np.asarray(info.log_likelihood)
     assert np.all(np.diff(ll) >= -1e-9 * np.abs(ll[1:])), np.diff(ll).min()
+    # every padded demonstration in one vmapped call (the padding repeats the last sample)
+    refs = jnp.concatenate([demos.position, demos.velocity], axis=-1)
+    means = jax.jit(jax.vmap(lambda r: S.hsmm_gmr(model, r, [0, 1, 2, 3], [4, 5])[0]))(refs)
     errs = []
     for m in range(data.shape[0]):
         length = int(demos.mask[m].sum())
-        ref = jnp.concatenate([demos.position[m, :length], demos.velocity[m, :length]], axis=-1)
-        mean, _, _ = S.hsmm_gmr(model, ref, [0, 1, 2, 3], [4, 5])
         for j, target in enumerate((demos.stiffness[m, :length, 0], demos.force[m, :length, 0])):
-            errs.append(float(np.sqrt(np.mean((np.asarray(mean[:, j]) - np.asarray(target)) ** 2))
-                              / np.ptp(np.asarray(target))))
+            pred = np.asarray(means[m, :length, j])
+            errs.append(float(np.sqrt(np.mean((pred - np.asarray(target)) ** 2)) / np.ptp(np.asarray(target))))
     assert np.median(errs) < 0.10 and np.max(errs) < 0.2, (np.median(errs), np.max(errs))
 
 
@@ -85,7 +86,7 @@ def test_modalities_one_call_and_duration_only_forward(x64):
     models = S.fit_modalities(jax.random.PRNGKey(0), demos.position,
                               {"velocity": demos.velocity, "stiffness": demos.stiffness, "force": demos.force},
                               6, mask=demos.mask, n_iter=20)
-    out = S.reproduce_modalities(models, demos.position[0, : int(demos.mask[0].sum())])
+    out = S.reproduce_modalities(models, demos.position[0])
     assert set(out) == {"velocity", "stiffness", "force"}
     _, h = S.forward(models["stiffness"], None, n_steps=50)
     assert h.shape == (50, 6) and np.allclose(np.asarray(h).sum(1), 1.0)
