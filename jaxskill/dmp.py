@@ -115,7 +115,8 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
     """Fit a DMP to one demonstration ``y`` ``(T, D)`` sampled every ``dt`` seconds.
 
     Args:
-        y: demonstration, ``(T, D)`` (or ``(T,)`` for one channel); vmap for many demonstrations.
+        y: demonstration ``(T, D)`` (or ``(T,)``), or a batch ``(..., T, D)`` of equally long ones, which
+            share the design matrix and are fitted in one solve (the DMP then has batch axes).
         dt: sample period, s.
         n_basis: number of kernels N.
         formulation: ``"park"``, ``"ijspeert"`` or ``"movement_primitives"``.
@@ -141,8 +142,16 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
     y = as_float_array("y", y, min_ndim=1)
     if y.ndim == 1:
         y = y[:, None]
-    if y.ndim != 2:
-        raise ValueError(f"y must have shape (T, D); vmap over demonstrations; got {y.shape}.")
+    if y.ndim > 2:
+        # Demonstrations of one length and rate share the phase and the design matrix: fit them as the
+        # channels of one DMP (one solve for all), then restore the batch axes.
+        batch, (n_t, d) = y.shape[:-2], y.shape[-2:]
+        flat = jnp.moveaxis(y.reshape((-1, n_t, d)), 0, 1).reshape(n_t, -1)
+        m = fit(flat, dt, n_basis=n_basis, formulation=formulation, reg=reg, method=method,
+                stiffness=stiffness, overlap=overlap)
+        unflat = lambda a: a.reshape(batch + (d,) + a.shape[1:])  # noqa: E731
+        return DMP(unflat(m.weights), unflat(m.start), unflat(m.goal), m.tau, unflat(m.stiffness),
+                   m.formulation, m.overlap)
     n = y.shape[0]
     if n < max(n_basis, 3):
         raise ValueError(f"y has {n} samples, fewer than n_basis = {n_basis} (and at least 3 are needed).")
@@ -208,11 +217,10 @@ def scale_channels(dmp: DMP, factor, channels=None) -> DMP:
                        (dmp.weights * w_scale[:, None], dmp.start * f, dmp.goal * f))
 
 
-def _acceleration(dmp, x, xd, s, start, goal, tau, k):
-    scale, offset = _forcing_amplitude(dmp.formulation, k, start, goal)
-    f = basis(s, dmp.n_basis, dmp.overlap) @ dmp.weights.T  # (D,)
-    a = scale * f + offset * s
-    return (k * (goal - x) - 2.0 * jnp.sqrt(k) * tau * xd + a) / tau**2
+def _forcing(dmp: DMP, s):
+    """``s Phi(s) w`` for phases ``s`` ``(...)``: shape ``s.shape + batch + (D,)``."""
+    phi = basis(s, dmp.n_basis, dmp.overlap)  # s.shape + (N,)
+    return jnp.tensordot(phi, dmp.weights, axes=((-1,), (-1,)))
 
 
 def rollout(dmp: DMP, n_steps: int, dt: float, *, start=None, goal=None, tau=None, method: str = "rk4",
@@ -220,17 +228,18 @@ def rollout(dmp: DMP, n_steps: int, dt: float, *, start=None, goal=None, tau=Non
     """Integrate a DMP from rest at ``start`` for ``n_steps`` samples ``dt`` apart (``lax.scan``).
 
     Args:
-        dmp: fitted :class:`DMP`.
+        dmp: fitted :class:`DMP` (with batch axes, all demonstrations are integrated together).
         n_steps: number of output samples (the first is the start state).
         dt: output sample period, s.
-        start, goal: new start / goal ``(D,)`` (generalization), default the demonstration's.
+        start, goal: new start / goal (generalization), shaped like ``dmp.goal``; default the demo's.
         tau: new duration in s (time scaling; all channels stay in phase), default the demonstration's.
         method: ``"rk4"`` or ``"euler"`` (Euler with ``int_dt`` sub-steps, as movement_primitives).
 
     Returns:
-        ``(x, xd, xdd)``, each ``(n_steps, D)``: position, velocity (per s) and acceleration.
+        ``(x, xd, xdd)``, each ``(n_steps,) + dmp.goal.shape``: position, velocity (per s), acceleration.
 
-    Differentiable w.r.t. the weights, start, goal and tau.
+    Differentiable w.r.t. the weights, start, goal and tau. The forcing term depends on time only, so it
+    is evaluated for every step and stage up front and the scan integrates the linear system.
     """
     check_choice("method", method, {"rk4", "euler"})
     check_positive("dt", dt)
@@ -243,51 +252,60 @@ def rollout(dmp: DMP, n_steps: int, dt: float, *, start=None, goal=None, tau=Non
     for name, v in (("start", start), ("goal", goal)):
         if v.shape != dmp.goal.shape:
             raise ValueError(f"{name} must have shape {dmp.goal.shape}, got {v.shape}.")
+    if jnp.ndim(tau) != 0:
+        raise ValueError(f"tau must be a scalar (vmap over DMPs of different durations), got shape {jnp.shape(tau)}.")
     if is_concrete(tau) and not float(tau) > 0:
         raise ValueError(f"tau must be positive, got {float(tau)}.")
     k = dmp.stiffness
-    acc = lambda x, xd, t: _acceleration(dmp, x, xd, phase(t, tau), start, goal, tau, k)  # noqa: E731
-    # movement_primitives evaluates the phase of an RK4 step at (t_end, t_end + dt/2, t_end + dt);
-    # reproduce that for its formulation, use the textbook (t, t + dt/2, t + dt) otherwise.
-    lag = dt if dmp.formulation == "movement_primitives" else 0.0
+    scale, offset = _forcing_amplitude(dmp.formulation, k, start, goal)
+    damping = 2.0 * jnp.sqrt(k)
 
-    def rk4(carry, t_prev):
+    def acc(x, xd, s, f):
+        return (k * (goal - x) - damping * tau * xd + scale * f + offset * s) / tau**2
+
+    t_prev = jnp.arange(n_steps - 1, dtype=dtype) * dt
+    if method == "rk4":
+        # movement_primitives evaluates the phase of an RK4 step at (t_end, t_end + dt/2, t_end + dt);
+        # reproduce that for its formulation, the textbook (t, t + dt/2, t + dt) otherwise.
+        lag = dt if dmp.formulation == "movement_primitives" else 0.0
+        t_stage = t_prev[:, None] + lag + jnp.asarray([0.0, 0.5 * dt, dt], dtype)[None, :]
+    else:
+        n_sub = max(1, int(round(dt / int_dt)))
+        t_stage = t_prev[:, None] + (jnp.arange(1, n_sub + 1, dtype=dtype) * (dt / n_sub))[None, :]
+    s_stage = phase(t_stage, tau)
+    f_stage = _forcing(dmp, s_stage)  # (n - 1, stages) + shape
+
+    def rk4(carry, inp):
         x, xd = carry
-        t0 = t_prev + lag
-        k0 = acc(x, xd, t0)
+        s3, f3 = inp
+        k0 = acc(x, xd, s3[0], f3[0])
         c1 = xd + 0.5 * dt * k0
-        k1 = acc(x + 0.5 * dt * xd, c1, t0 + 0.5 * dt)
+        k1 = acc(x + 0.5 * dt * xd, c1, s3[1], f3[1])
         c2 = xd + 0.5 * dt * k1
-        k2 = acc(x + 0.5 * dt * c1, c2, t0 + 0.5 * dt)
+        k2 = acc(x + 0.5 * dt * c1, c2, s3[1], f3[1])
         c3 = xd + dt * k2
-        k3 = acc(x + dt * c2, c3, t0 + dt)
-        x_new = x + dt * (xd + dt / 6.0 * (k0 + k1 + k2))
-        xd_new = xd + dt / 6.0 * (k0 + 2 * k1 + 2 * k2 + k3)
-        return (x_new, xd_new), None
-
-    n_sub = max(1, int(round(dt / int_dt)))
-    h = dt / n_sub
-
-    def euler(carry, t_prev):
-        def sub(c, j):
-            x, xd = c
-            xdd = acc(x, xd, t_prev + (j + 1) * h)
-            xd = xd + h * xdd
-            return (x + h * xd, xd), None
-
-        return jax.lax.scan(sub, carry, jnp.arange(n_sub, dtype=dtype))[0], None
-
-    step = rk4 if method == "rk4" else euler
-
-    def outer(carry, t_prev):
-        new, _ = step(carry, t_prev)
+        k3 = acc(x + dt * c2, c3, s3[2], f3[2])
+        new = (x + dt * (xd + dt / 6.0 * (k0 + k1 + k2)), xd + dt / 6.0 * (k0 + 2 * k1 + 2 * k2 + k3))
         return new, new
 
-    times = jnp.arange(n_steps - 1, dtype=dtype) * dt
+    def euler(carry, inp):
+        s_sub, f_sub = inp
+        h = dt / s_sub.shape[0]
+
+        def sub(c, sf):
+            x, xd = c
+            xd = xd + h * acc(x, xd, sf[0], sf[1])
+            return (x + h * xd, xd), None
+
+        new, _ = jax.lax.scan(sub, carry, (s_sub, f_sub))
+        return new, new
+
     init = (start, jnp.zeros_like(start))
-    _, (xs, xds) = jax.lax.scan(outer, init, times)
+    _, (xs, xds) = jax.lax.scan(rk4 if method == "rk4" else euler, init, (s_stage, f_stage))
     x = jnp.concatenate([start[None], xs], axis=0)
     xd = jnp.concatenate([jnp.zeros_like(start)[None], xds], axis=0)
-    t_all = jnp.arange(n_steps, dtype=dtype) * dt
-    xdd = jax.vmap(acc)(x, xd, t_all)
+    s_out = phase(jnp.arange(n_steps, dtype=dtype) * dt, tau)
+    f_out = _forcing(dmp, s_out)
+    s_b = s_out.reshape((-1,) + (1,) * start.ndim)
+    xdd = acc(x, xd, s_b, f_out)
     return x, xd, xdd

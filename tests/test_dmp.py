@@ -115,3 +115,14 @@ def test_bad_input():
         dmp.rollout(m, 100, DT, goal=np.zeros(3))
     with pytest.raises(ValueError, match="tau must be positive"):
         dmp.rollout(m, 100, DT, tau=-1.0)
+
+
+def test_batched_fit_equals_one_by_one(x64):
+    ys = np.stack([_demo(151, 3, seed=s) for s in range(5)])
+    batch = dmp.fit(ys, DT, n_basis=30, formulation="ijspeert")
+    assert batch.weights.shape == (5, 3, 30)
+    xs, _, _ = dmp.rollout(batch, 151, DT)
+    for i in (0, 4):
+        one = dmp.fit(ys[i], DT, n_basis=30, formulation="ijspeert")
+        np.testing.assert_allclose(batch.weights[i], one.weights, rtol=1e-8, atol=1e-8)
+        np.testing.assert_allclose(xs[:, i], dmp.rollout(one, 151, DT)[0], rtol=1e-9, atol=1e-12)
