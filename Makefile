@@ -3,9 +3,8 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-# XLA:CPU's fusion emitters make deep kinematic chains (MJX) compile and run orders of magnitude
-# slower; every CPU path of the project appends this flag (see benchmarks/NOTES.md).
-export XLA_FLAGS := $(XLA_FLAGS) --xla_cpu_use_fusion_emitters=false
+# The entry points (CLI, experiments, benchmarks, tests) set XLA's fast CPU flag themselves where the
+# installed jaxlib has it (jaxskill/_platform.py).
 
 .PHONY: run test test-slow bench experiments lint clean
 

@@ -9,12 +9,26 @@ library itself never changes global settings at import.
 from __future__ import annotations
 
 import os
+from importlib import metadata
 
 FAST_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
+# XLA aborts the process on a flag it does not know; jaxlib 0.11 no longer has this one (seen on the
+# GPU machine), so it is only set for the versions where it exists and was measured.
+_FLAG_VERSIONS = ("0.6.", "0.7.", "0.8.", "0.9.", "0.10.")
+
+
+def fast_cpu_flag_supported() -> bool:
+    """Whether the installed jaxlib knows ``--xla_cpu_use_fusion_emitters``."""
+    try:
+        version = metadata.version("jaxlib")
+    except metadata.PackageNotFoundError:
+        return False
+    return version.startswith(_FLAG_VERSIONS)
 
 
 def use_fast_cpu_flags() -> None:
-    """Append the fast CPU flag to ``XLA_FLAGS`` (keeping the user's own flags) if it is not there."""
+    """Append the fast CPU flag to ``XLA_FLAGS`` (keeping the user's own flags) if it is not there
+    and the installed jaxlib supports it."""
     current = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_use_fusion_emitters" not in current:
+    if "xla_cpu_use_fusion_emitters" not in current and fast_cpu_flag_supported():
         os.environ["XLA_FLAGS"] = f"{current} {FAST_CPU_FLAG}".strip()

@@ -143,22 +143,29 @@ def fit_gmm(key, x, n_components: int, *, n_iter: int = 100, tol: float = 1e-6, 
     check_finite("x", x, (w > 0)[:, None] & jnp.ones(x.shape, bool))
     x = jnp.where((w > 0)[:, None], x, 0.0)
     gmm = _m_step(x, w, _init_resp(key, x, w, n_components, init), reg)
-    ll0 = log_likelihood(gmm, x, w)
+    wsum = jnp.maximum(jnp.sum(w), 1.0)
+
+    def e_step(g):
+        lp = _component_logpdf(g, x)
+        lse = jax.nn.logsumexp(lp, axis=1, keepdims=True)
+        return jnp.exp(lp - lse), jnp.sum(w * lse[:, 0]) / wsum
+
+    resp0, ll0 = e_step(gmm)
 
     def step(carry, _):
-        g, ll, done, it = carry
-        new = _m_step(x, w, responsibilities(g, x), reg)
-        ll_new = log_likelihood(new, x, w)
+        g, resp, ll, done, it = carry
+        new = _m_step(x, w, resp, reg)
+        resp_new, ll_new = e_step(new)  # also the next iteration's E-step
         # EM cannot lower the likelihood; with the covariance regularization a step could by a
         # rounding-level amount, and such a step is rejected and ends the fit.
         accept = ~done & (ll_new >= ll)
         converged = done | (ll_new - ll < tol)
-        g_out = jax.tree.map(lambda a, b: jnp.where(accept, b, a), g, new)
-        ll_out = jnp.where(accept, ll_new, ll)
-        return (g_out, ll_out, converged, it + jnp.where(accept, 1, 0)), ll_out
+        pick = lambda a, b: jnp.where(accept, b, a)  # noqa: E731
+        return (jax.tree.map(pick, g, new), pick(resp, resp_new), pick(ll, ll_new), converged,
+                it + jnp.where(accept, 1, 0)), pick(ll, ll_new)
 
-    (gmm, _, converged, iters), history = jax.lax.scan(
-        step, (gmm, ll0, jnp.asarray(False), jnp.asarray(0)), None, length=int(n_iter))
+    (gmm, _, _, converged, iters), history = jax.lax.scan(
+        step, (gmm, resp0, ll0, jnp.asarray(False), jnp.asarray(0)), None, length=int(n_iter))
     min_eig = jnp.min(jnp.linalg.eigvalsh(gmm.covariances))
     return gmm, FitInfo(history, iters, converged, min_eig)
 
