@@ -4,13 +4,14 @@
   and one batched RK4 rollout, float32, jit) vs movement_primitives' `DMP.imitate` + `open_loop` in a
   Python loop. The loop is timed on `--mp-demos` demonstrations and scaled per demonstration (the full
   10,000 would take minutes); target >= 100x.
-* GMM EM on 10,000 x 4 (5 components, 100 iterations): jaxskill vs gmr's `GMM.from_samples`
-  (EM via its sklearn-free implementation); target >= 5x.
+* GMM EM on 10,000 x 4 (5 components, 100 iterations): jaxskill vs gmr's `GMM.from_samples`;
+  target >= 5x.
 * GMR on 10,000 query points: jaxskill vs gmr's `GMM.predict`; target >= 5x.
 
 Threads: XLA uses every core it sees; numpy/BLAS in the references as well (both libraries are
 mostly single-threaded Python here). `--threads 1` restricts the process to one core (CPU affinity, which
-sizes XLA's thread pool) and BLAS to one thread, for a like-for-like comparison. Prints one table and, with --json, writes the figures.
+sizes XLA's thread pool) and BLAS to one thread, for a like-for-like comparison. Prints one table and,
+with --json, writes the figures.
 
     python benchmarks/representations.py [--demos 10000] [--mp-demos 50] [--threads N] [--json F]
 """
@@ -135,11 +136,12 @@ def main(argv=None):
               f"-> {results['dmp_ratio']:.0f}x (target >= 100x)")
     else:
         print()
-    if "gmm_ratio" in results:
-        print(f"GMM EM 10000x4, K=5, 100 it: jax {results['gmm_jax_s']:.3f} s, gmr {results['gmm_ref_s']:.3f} s "
-              f"-> {results['gmm_ratio']:.1f}x (target >= 5x)")
-        print(f"GMR 10000 points: jax {results['gmr_jax_s'] * 1e3:.2f} ms, gmr {results['gmr_ref_s'] * 1e3:.2f} ms "
-              f"-> {results['gmr_ratio']:.1f}x (target >= 5x)")
+    ref_em = (f", gmr {results['gmm_ref_s']:.3f} s -> {results['gmm_ratio']:.1f}x (target >= 5x)"
+              if "gmm_ratio" in results else "")
+    ref_r = (f", gmr {results['gmr_ref_s'] * 1e3:.2f} ms -> {results['gmr_ratio']:.1f}x (target >= 5x)"
+             if "gmr_ratio" in results else "")
+    print(f"GMM EM 10000x4, K=5, 100 it: jax {results['gmm_jax_s']:.3f} s{ref_em}")
+    print(f"GMR 10000 points: jax {results['gmr_jax_s'] * 1e3:.2f} ms{ref_r}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)

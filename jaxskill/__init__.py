@@ -3,11 +3,15 @@
 Modules: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskill.perturb`
 (perturbation schedules), :mod:`jaxskill.human` (synthetic human population and perturbation trials),
 :mod:`jaxskill.identify` (endpoint impedance, sEMG-to-stiffness, wrist tools), :mod:`jaxskill.io`
-(recordings on disk), :mod:`jaxskill.dmp` (dynamic movement primitives for motion and stiffness).
+(recordings on disk), :mod:`jaxskill.dmp` (dynamic movement primitives for motion and stiffness),
+:mod:`jaxskill.gmm` (GMM by EM, GMR), :mod:`jaxskill.hsmm` (HSMM with Gaussian durations, HSMM-GMR),
+:mod:`jaxskill.demos` (synthetic task demonstrations), :mod:`jaxskill.plot` (figures).
 """
 
+from . import demos as demos
 from . import dmp as dmp
 from . import gmm as gmm
+from . import hsmm as hsmm
 from . import human as human
 from . import identify as identify
 from . import io as io

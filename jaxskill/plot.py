@@ -1,0 +1,112 @@
+"""Figures for demonstrations and learned skills (matplotlib; every function returns the figure and,
+with ``path``, writes a PNG atomically).
+
+* :func:`dmp_reproduction`: demonstrated vs reproduced channels of a DMP (seed 000 Fig. 10 a-b).
+* :func:`gmm_ellipses`: data and the mixture's 1- and 2-sigma ellipses in two chosen dimensions.
+* :func:`hsmm_states`: reference input, reproduced outputs against the demonstrations, and the state
+  weights ``h_t`` over time (seed 001 Fig. 5-8).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["dmp_reproduction", "gmm_ellipses", "hsmm_states", "save"]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save(fig, path) -> None:
+    """Write ``fig`` as PNG to ``path`` through a temporary file."""
+    from .io import atomic_write
+
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight"))
+
+
+def dmp_reproduction(demo, reproduced, dt: float, *, labels=None, generalized=None, path=None):
+    """Demonstration ``(T, D)`` vs reproduction ``(T', D)`` (and optional generalizations, each
+    ``(T'', D)`` with a label in the dict ``generalized``), one panel per channel."""
+    plt = _plt()
+    demo, reproduced = np.asarray(demo), np.asarray(reproduced)
+    d = demo.shape[1]
+    labels = labels or [f"channel {i}" for i in range(d)]
+    fig, axes = plt.subplots(d, 1, figsize=(7, 2.2 * d), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        ax.plot(np.arange(len(demo)) * dt, demo[:, i], "k", lw=2, alpha=0.5, label="demonstration")
+        ax.plot(np.arange(len(reproduced)) * dt, reproduced[:, i], "C0", label="DMP reproduction")
+        for j, (name, traj) in enumerate((generalized or {}).items()):
+            traj = np.asarray(traj)
+            ax.plot(np.arange(len(traj)) * dt, traj[:, i], f"C{j + 1}--", label=name)
+        ax.set_ylabel(labels[i])
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    axes[-1, 0].set_xlabel("time (s)")
+    if path:
+        save(fig, path)
+    return fig
+
+
+def _ellipse(mean, cov, n_sigma):
+    vals, vecs = np.linalg.eigh(cov)
+    t = np.linspace(0, 2 * np.pi, 100)
+    circle = np.stack([np.cos(t), np.sin(t)])
+    return (vecs @ (n_sigma * np.sqrt(np.maximum(vals, 0))[:, None] * circle)).T + mean
+
+
+def gmm_ellipses(gmm, x, dims=(0, 1), *, labels=None, ax=None, path=None):
+    """Scatter of ``x`` ``(N, D)`` in ``dims`` with each component's 1- and 2-sigma ellipse."""
+    plt = _plt()
+    dims = list(dims)
+    x = np.asarray(x)
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(5, 4))
+    ax.scatter(x[:, dims[0]], x[:, dims[1]], s=3, c="gray", alpha=0.4)
+    means, covs = np.asarray(gmm.means), np.asarray(gmm.covariances)
+    for k in range(means.shape[0]):
+        m, c = means[k, dims], covs[k][np.ix_(dims, dims)]
+        for n_sigma, alpha in ((1, 0.9), (2, 0.4)):
+            e = _ellipse(m, c, n_sigma)
+            ax.plot(e[:, 0], e[:, 1], color=f"C{k % 10}", alpha=alpha)
+        ax.plot(*m, "o", color=f"C{k % 10}")
+    if labels:
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+    ax.grid(alpha=0.3)
+    fig = fig or ax.figure
+    if path:
+        save(fig, path)
+    return fig
+
+
+def hsmm_states(t, reference, outputs: dict, h, *, demos: dict | None = None, path=None):
+    """Reference input ``(T, d)``, reproduced outputs (name -> ``(T,)``) over the demonstrations
+    (name -> ``(M, T)``, optional), and the HSMM state weights ``h`` ``(T, K)`` as stacked areas."""
+    plt = _plt()
+    t = np.asarray(t)
+    n_out = len(outputs)
+    fig, axes = plt.subplots(n_out + 2, 1, figsize=(8, 2.0 * (n_out + 2)), sharex=True)
+    axes[0].plot(t, np.asarray(reference))
+    axes[0].set_ylabel("reference")
+    for ax, (name, y) in zip(axes[1:-1], outputs.items()):
+        if demos and name in demos:
+            d = np.asarray(demos[name])
+            ax.plot(t, d[:, : len(t)].T, color="gray", alpha=0.3, lw=0.8)
+        ax.plot(t, np.asarray(y), "C3", lw=2, label="HSMM-GMR")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    h = np.asarray(h)
+    axes[-1].stackplot(t, h.T, colors=[f"C{k % 10}" for k in range(h.shape[1])], alpha=0.8)
+    axes[-1].set_ylabel("state weight h")
+    axes[-1].set_xlabel("time (s)")
+    axes[-1].set_ylim(0, 1)
+    if path:
+        save(fig, path)
+    return fig
