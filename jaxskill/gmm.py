@@ -51,12 +51,6 @@ def log_gaussian(x, mean, cov):
     return -0.5 * (jnp.sum(sol**2, axis=-1) + logdet + d * jnp.log(2 * jnp.pi))
 
 
-def _component_logpdf(gmm: GMM, x):
-    """``(N, K)`` of ``log pi_k + log N(x_n; mu_k, S_k)``."""
-    comp = jax.vmap(lambda m, c: log_gaussian(x, m, c), out_axes=1)(gmm.means, gmm.covariances)
-    return comp + jnp.log(gmm.weights)[None, :]
-
-
 def responsibilities(gmm: GMM, x):
     """Posterior component probabilities ``(N, K)`` of samples ``x`` ``(N, D)``."""
     lp = _component_logpdf(gmm, x)
@@ -71,13 +65,29 @@ def log_likelihood(gmm: GMM, x, mask=None):
 
 
 def _m_step(x, w, resp, reg):
+    """Weighted means and covariances as matrix products (``x`` should be centred for accuracy)."""
     r = resp * w[:, None]
     nk = jnp.sum(r, axis=0) + 1e-12
     means = (r.T @ x) / nk[:, None]
-    diff = x[None, :, :] - means[:, None, :]
-    cov = jnp.einsum("nk,kni,knj->kij", r, diff, diff) / nk[:, None, None]
-    cov = cov + reg * jnp.eye(x.shape[1], dtype=x.dtype)
+    # second moments sum_n r_nk x_n x_n^T for all k with one (N, K*D)^T (N, D) product
+    rx = (r[:, :, None] * x[:, None, :]).reshape(x.shape[0], -1)
+    second = (rx.T @ x).reshape(-1, x.shape[1], x.shape[1]) / nk[:, None, None]
+    cov = second - means[:, :, None] * means[:, None, :] + reg * jnp.eye(x.shape[1], dtype=x.dtype)
     return GMM(nk / jnp.sum(nk), means, 0.5 * (cov + jnp.swapaxes(cov, 1, 2)))
+
+
+def _component_logpdf(gmm: GMM, x):
+    """``(N, K)`` of ``log pi_k + log N(x_n; mu_k, S_k)``, through the inverse Cholesky factors: one
+    (N, D) x (D, K*D) product instead of a triangular solve per component."""
+    n, d = x.shape
+    chol = jnp.linalg.cholesky(gmm.covariances)
+    eye = jnp.broadcast_to(jnp.eye(d, dtype=x.dtype), chol.shape)
+    linv = jax.scipy.linalg.solve_triangular(chol, eye, lower=True)  # (K, D, D), L^-1
+    logdet = 2.0 * jnp.sum(jnp.log(jnp.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
+    proj = (x @ linv.reshape(-1, d).T).reshape(n, -1, d)  # (N, K, D): L^-1 x
+    mproj = jnp.einsum("kij,kj->ki", linv, gmm.means)  # L^-1 mu
+    maha = jnp.sum((proj - mproj[None]) ** 2, axis=-1)
+    return -0.5 * (maha + logdet[None] + d * jnp.log(2 * jnp.pi)) + jnp.log(gmm.weights)[None]
 
 
 def _init_resp(key, x, w, k, init):
@@ -142,6 +152,10 @@ def fit_gmm(key, x, n_components: int, *, n_iter: int = 100, tol: float = 1e-6, 
         raise ValueError(f"mask must have shape ({x.shape[0]},), got {w.shape}.")
     check_finite("x", x, (w > 0)[:, None] & jnp.ones(x.shape, bool))
     x = jnp.where((w > 0)[:, None], x, 0.0)
+    # EM runs on data centred at their mean (the moment form of the covariance update needs it for
+    # accuracy); the means are shifted back at the end.
+    centre = jnp.sum(w[:, None] * x, axis=0) / jnp.maximum(jnp.sum(w), 1.0)
+    x = jnp.where((w > 0)[:, None], x - centre, 0.0)
     gmm = _m_step(x, w, _init_resp(key, x, w, n_components, init), reg)
     wsum = jnp.maximum(jnp.sum(w), 1.0)
 
@@ -166,6 +180,7 @@ def fit_gmm(key, x, n_components: int, *, n_iter: int = 100, tol: float = 1e-6, 
 
     (gmm, _, _, converged, iters), history = jax.lax.scan(
         step, (gmm, resp0, ll0, jnp.asarray(False), jnp.asarray(0)), None, length=int(n_iter))
+    gmm = eqx.tree_at(lambda g: g.means, gmm, gmm.means + centre)
     min_eig = jnp.min(jnp.linalg.eigvalsh(gmm.covariances))
     return gmm, FitInfo(history, iters, converged, min_eig)
 
