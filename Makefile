@@ -25,6 +25,7 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/identify.py
+	$(PY) benchmarks/representations.py
 
 experiments: $(STAMP)
 	$(PY) experiments/identification.py --out runs/identification
