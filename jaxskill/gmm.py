@@ -19,7 +19,8 @@ from jaxtyping import Array, Bool, Float
 
 from ._checks import as_float_array, check_choice, check_finite, check_positive, is_concrete
 
-__all__ = ["GMM", "FitInfo", "fit_gmm", "gmr", "log_likelihood", "log_gaussian", "responsibilities"]
+__all__ = ["GMM", "FitInfo", "fit_gmm", "gmr", "conditional_mixture", "log_likelihood", "log_gaussian",
+           "responsibilities"]
 
 
 class GMM(eqx.Module):
@@ -185,6 +186,33 @@ def fit_gmm(key, x, n_components: int, *, n_iter: int = 100, tol: float = 1e-6, 
     return gmm, FitInfo(history, iters, converged, min_eig)
 
 
+def conditional_mixture(means, covariances, h, x_in, in_idx, out_idx):
+    """Moments of a Gaussian mixture's conditional ``p(x_out | x_in)`` with component weights ``h``.
+
+    Each component's conditional is ``N(mu_o + S_oi S_ii^-1 (x - mu_i), S_oo - S_oi S_ii^-1 S_io)``; the
+    mixture's mean is the ``h``-weighted mean and its covariance follows the law of total covariance.
+
+    Args:
+        means, covariances: ``(K, D)`` and ``(K, D, D)``.
+        h: ``(M, K)`` weights of the components at each input (GMR responsibilities, HSMM forward weights).
+        x_in: ``(M, d_in)``.
+        in_idx, out_idx: numpy index arrays.
+
+    Returns:
+        ``(mean, cov)``: ``(M, d_out)`` and ``(M, d_out, d_out)``.
+    """
+    s_ii = covariances[:, in_idx][:, :, in_idx]
+    s_oi = covariances[:, out_idx][:, :, in_idx]
+    s_oo = covariances[:, out_idx][:, :, out_idx]
+    gain = jnp.swapaxes(jnp.linalg.solve(s_ii, jnp.swapaxes(s_oi, 1, 2)), 1, 2)  # S_oi S_ii^-1, (K, o, i)
+    cond_cov = s_oo - gain @ jnp.swapaxes(s_oi, 1, 2)
+    mu_i, mu_o = means[:, in_idx], means[:, out_idx]
+    cond_mean = mu_o[None] + jnp.einsum("koi,mki->mko", gain, x_in[:, None, :] - mu_i[None])  # (M, K, o)
+    mean = jnp.einsum("mk,mko->mo", h, cond_mean)
+    second = jnp.einsum("mk,koq->moq", h, cond_cov) + jnp.einsum("mk,mko,mkq->moq", h, cond_mean, cond_mean)
+    return mean, second - mean[:, :, None] * mean[:, None, :]
+
+
 def gmr(gmm: GMM, x_in, in_idx, out_idx):
     """Gaussian mixture regression: ``p(x_out | x_in)`` summarized by its mean and covariance.
 
@@ -213,17 +241,8 @@ def gmr(gmm: GMM, x_in, in_idx, out_idx):
         eig = np.linalg.eigvalsh(np.asarray(gmm.covariances))
         if np.any(eig <= 0):
             raise ValueError("gmm has a covariance that is not positive definite; refit with a larger reg.")
-    mu_i, mu_o = gmm.means[:, in_idx], gmm.means[:, out_idx]
-    s = gmm.covariances
-    s_ii = s[:, in_idx][:, :, in_idx]
-    s_oi = s[:, out_idx][:, :, in_idx]
-    s_oo = s[:, out_idx][:, :, out_idx]
-    gain = jnp.swapaxes(jnp.linalg.solve(s_ii, jnp.swapaxes(s_oi, 1, 2)), 1, 2)  # S_oi S_ii^-1, (K, o, i)
-    cond_cov = s_oo - gain @ jnp.swapaxes(s_oi, 1, 2)
-    logp = jax.vmap(lambda m, c: log_gaussian(xs, m, c), out_axes=1)(mu_i, s_ii) + jnp.log(gmm.weights)
+    logp = jax.vmap(lambda m, c: log_gaussian(xs, m, c), out_axes=1)(
+        gmm.means[:, in_idx], gmm.covariances[:, in_idx][:, :, in_idx]) + jnp.log(gmm.weights)
     h = jnp.exp(logp - jax.nn.logsumexp(logp, axis=1, keepdims=True))  # (M, K)
-    cond_mean = mu_o[None] + jnp.einsum("koi,mki->mko", gain, xs[:, None, :] - mu_i[None])  # (M, K, o)
-    mean = jnp.einsum("mk,mko->mo", h, cond_mean)
-    second = jnp.einsum("mk,koq->moq", h, cond_cov) + jnp.einsum("mk,mko,mkq->moq", h, cond_mean, cond_mean)
-    cov = second - mean[:, :, None] * mean[:, None, :]
+    mean, cov = conditional_mixture(gmm.means, gmm.covariances, h, xs, in_idx, out_idx)
     return (mean[0], cov[0]) if single else (mean, cov)

@@ -32,7 +32,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ._checks import as_float_array, check_finite
-from .gmm import log_gaussian
+from .gmm import conditional_mixture, log_gaussian
 
 __all__ = ["HSMM", "forward", "duration_logpmf", "fit_hsmm", "hsmm_gmr", "fit_modalities",
            "reproduce_modalities", "HSMMFitInfo"]
@@ -139,18 +139,8 @@ def hsmm_gmr(hsmm: HSMM, x_ref, in_idx, out_idx):
     in_idx = np.asarray(in_idx, int).reshape(-1)
     out_idx = np.asarray(out_idx, int).reshape(-1)
     _, h = forward(hsmm, x_ref, in_idx)
-    s = hsmm.covariances
-    s_ii = s[:, in_idx][:, :, in_idx]
-    s_oi = s[:, out_idx][:, :, in_idx]
-    s_oo = s[:, out_idx][:, :, out_idx]
-    gain = jnp.swapaxes(jnp.linalg.solve(s_ii, jnp.swapaxes(s_oi, 1, 2)), 1, 2)
-    cond_cov = s_oo - gain @ jnp.swapaxes(s_oi, 1, 2)
-    mu_i, mu_o = hsmm.means[:, in_idx], hsmm.means[:, out_idx]
-    x_ref = jnp.asarray(x_ref)
-    cond_mean = mu_o[None] + jnp.einsum("koi,tki->tko", gain, x_ref[:, None, :] - mu_i[None])
-    mean = jnp.einsum("tk,tko->to", h, cond_mean)
-    second = jnp.einsum("tk,koq->toq", h, cond_cov) + jnp.einsum("tk,tko,tkq->toq", h, cond_mean, cond_mean)
-    return mean, second - mean[:, :, None] * mean[:, None, :], h
+    mean, cov = conditional_mixture(hsmm.means, hsmm.covariances, h, jnp.asarray(x_ref), in_idx, out_idx)
+    return mean, cov, h
 
 
 # --------------------------------------------------------------------------- learning
