@@ -22,8 +22,10 @@ __all__ = ["Demonstrations", "pushing_demonstrations", "minimum_jerk"]
 
 class Demonstrations(eqx.Module):
     """A padded batch of demonstrations: ``position``, ``velocity``, ``stiffness``, ``force`` each
-    ``(M, T, d)`` (m, m/s, N/m, N), ``mask`` ``(M, T)`` True on real samples, ``dt`` in s (static), and
-    ``boundaries`` ``(M, S + 1)`` segment boundaries in samples (the ground truth of the phases)."""
+    ``(M, T, d)`` (m, m/s, N/m, N), ``mask`` ``(M, T)`` True on real samples, ``dt`` in s (static),
+    ``boundaries`` ``(M, S + 1)`` segment boundaries in samples (the ground truth of the phases), and
+    ``true_stiffness`` ``(M, T, d)``: the demonstrator's stiffness from the activation itself, without the
+    sEMG estimation noise that ``stiffness`` carries."""
 
     position: Float[Array, "M T d"]
     velocity: Float[Array, "M T d"]
@@ -31,6 +33,7 @@ class Demonstrations(eqx.Module):
     force: Float[Array, "M T d"]
     mask: Bool[Array, "M T"]
     boundaries: Array
+    true_stiffness: Float[Array, "M T d"]
     dt: float = eqx.field(static=True)
 
 
@@ -85,15 +88,15 @@ def pushing_demonstrations(key, n_demos: int = 15, *, dt: float = 0.01, emg_fs: 
     out = [_one_push(k, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl)
            for k in jax.random.split(k_demos, n_demos)]
     stack = lambda i: jnp.stack([o[i] for o in out])  # noqa: E731
-    return Demonstrations(stack(0), stack(1), stack(2), stack(3), stack(4), stack(5), float(dt))
+    return Demonstrations(stack(0), stack(1), stack(2), stack(3), stack(4), stack(5), stack(6), float(dt))
 
 
 @eqx.filter_jit
 def _emg_stiffness_level(key, arm, activation, emg_fs, rest_lvl, mvic_lvl):
-    """Smoothed activation -> synthesized sEMG -> seed 000's normalized envelope ``S``."""
+    """Smoothed activation -> synthesized sEMG -> seed 000's normalized envelope ``S`` (and the activation)."""
     act = jnp.clip(signals.sosfiltfilt(signals.butter(2, 2.0, emg_fs), activation), 0.0, 1.0)
     emg = human.synthesize_emg(key, arm, act, emg_fs)
-    return signals.emg_envelope(emg, emg_fs, pipeline="zhang2025", rest=rest_lvl, mvic=mvic_lvl)
+    return signals.emg_envelope(emg, emg_fs, pipeline="zhang2025", rest=rest_lvl, mvic=mvic_lvl), act
 
 
 def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
@@ -125,8 +128,9 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     n_e = int(round((n_max - 1) * dt * emg_fs)) + 1
     t_e = np.arange(n_e) / emg_fs
     act = np.interp(t_e + 0.2, t, act_target)
-    s_level = _emg_stiffness_level(k_emg, arm, jnp.asarray(act), emg_fs, rest_lvl, mvic_lvl)
+    s_level, act_smooth = _emg_stiffness_level(k_emg, arm, jnp.asarray(act), emg_fs, rest_lvl, mvic_lvl)
     stiff = np.interp(t, t_e, np.asarray(t_k * s_level + k0))
+    stiff_true = np.interp(t, t_e, np.asarray(t_k * act_smooth + k0))
     # the force sensor and the camera are noisy
     force = force + 0.1 * np.asarray(jax.random.normal(k_force, (n,)))
     pos2 = pos2 + 5e-4 * np.asarray(jax.random.normal(k_pos, (n, 2)))
@@ -134,4 +138,5 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     mask = np.arange(n_max) < n
     bounds = np.round(edges / dt).astype(np.int32)
     return (jnp.asarray(pad(pos2)), jnp.asarray(pad(vel2)), jnp.asarray(pad(stiff[:, None])),
-            jnp.asarray(pad(force[:, None])), jnp.asarray(mask), jnp.asarray(bounds))
+            jnp.asarray(pad(force[:, None])), jnp.asarray(mask), jnp.asarray(bounds),
+            jnp.asarray(pad(stiff_true[:, None])))

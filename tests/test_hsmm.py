@@ -72,13 +72,20 @@ def test_em_is_monotone_and_hsmm_gmr_reproduces_pushing(x64):
     # every padded demonstration in one vmapped call (the padding repeats the last sample)
     refs = jnp.concatenate([demos.position, demos.velocity], axis=-1)
     means = jax.jit(jax.vmap(lambda r: S.hsmm_gmr(model, r, [0, 1, 2, 3], [4, 5])[0]))(refs)
-    errs = []
-    for m in range(data.shape[0]):
-        length = int(demos.mask[m].sum())
-        for j, target in enumerate((demos.stiffness[m, :length, 0], demos.force[m, :length, 0])):
-            pred = np.asarray(means[m, :length, j])
-            errs.append(float(np.sqrt(np.mean((pred - np.asarray(target)) ** 2)) / np.ptp(np.asarray(target))))
-    assert np.median(errs) < 0.10 and np.max(errs) < 0.2, (np.median(errs), np.max(errs))
+    def nrmse(j, targets):
+        out = []
+        for m in range(data.shape[0]):
+            length = int(demos.mask[m].sum())
+            pred, target = np.asarray(means[m, :length, j]), np.asarray(targets[m, :length, 0])
+            out.append(float(np.sqrt(np.mean((pred - target) ** 2)) / np.ptp(target)))
+        return np.asarray(out)
+
+    force = nrmse(1, demos.force)
+    recorded_k = nrmse(0, demos.stiffness)  # includes the sEMG estimation noise of each demo
+    true_k = nrmse(0, demos.true_stiffness)  # the demonstrator's stiffness behind it
+    assert np.max(force) < 0.10, force
+    assert np.mean(recorded_k) < 0.10, recorded_k
+    assert np.mean(true_k) < 0.10 and np.max(true_k) < 0.15, true_k
 
 
 def test_modalities_one_call_and_duration_only_forward(x64):
