@@ -20,11 +20,17 @@ Coordinates: shoulder at the origin, x forward, y to the subject's left, z up; a
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.signal as sps
 from jaxtyping import Array, Float
+
+from . import signals
+from .io import Recording
 
 __all__ = [
     "HumanArm",
@@ -338,13 +344,10 @@ def directional_impedance(imp: Impedance):
 # --------------------------------------------------------------------------- sEMG synthesis
 
 
+@functools.lru_cache(maxsize=8)
 def _unit_noise_filter(fs: float):
     """Band-pass shaping white noise into an sEMG-like spectrum, and its RMS gain for unit input."""
-    from .signals import butter
-
-    sos = butter(2, (20.0, min(450.0, 0.45 * fs)), fs, "bandpass")
-    import scipy.signal as sps
-
+    sos = signals.butter(2, (20.0, min(450.0, 0.45 * fs)), fs, "bandpass")
     impulse = np.zeros(int(4 * fs))
     impulse[0] = 1.0
     gain = float(np.sqrt(np.sum(sps.sosfilt(sos, impulse) ** 2)))
@@ -358,8 +361,6 @@ def synthesize_emg(key, arm: HumanArm, activation, fs: float, *, mains: float = 
     ``emg_mvic[c] * emg_share[c] * activation(t)``, plus white electrode noise of RMS ``emg_noise`` and a
     ``mains`` Hz hum of amplitude ``mains_hum`` with a random phase per channel.
     """
-    from .signals import sosfilt
-
     activation = jnp.asarray(activation)
     if activation.ndim != 1:
         raise ValueError(f"activation must be 1-D (T,), got shape {activation.shape}.")
@@ -367,7 +368,7 @@ def synthesize_emg(key, arm: HumanArm, activation, fs: float, *, mains: float = 
     sos, gain = _unit_noise_filter(fs)
     k1, k2, k3 = jax.random.split(key, 3)
     white = jax.random.normal(k1, (n, c), activation.dtype)
-    shaped = sosfilt(sos, white) / gain
+    shaped = signals.sosfilt(sos, white) / gain
     amplitude = arm.emg_mvic * arm.emg_share
     signal = shaped * amplitude[None, :] * activation[:, None]
     sensor = arm.emg_noise * jax.random.normal(k2, (n, c), activation.dtype)
@@ -438,9 +439,6 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
         measured by the handle's F/T sensor, sEMG, joint angles, command, events and ground truth at
         the held level).
     """
-    from .io import Recording
-    from .signals import butter, resample, sosfiltfilt
-
     q = jnp.asarray(q)
     fs = schedule.fs
     dt = 1.0 / fs
@@ -452,7 +450,7 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
     d_imp = jax.jacfwd(lambda c: endpoint_impedance(arm, q, c))(jnp.asarray(cocontraction, dtype))
 
     # Slow fluctuation of the held co-contraction (below 1 Hz), unit RMS, times the jitter.
-    drift = sosfiltfilt(butter(2, 1.0, fs), jax.random.normal(k_act, (n,), dtype))
+    drift = signals.sosfiltfilt(signals.butter(2, 1.0, fs), jax.random.normal(k_act, (n,), dtype))
     drift = drift / jnp.sqrt(jnp.mean(drift**2))
     activation = cocontraction * (1.0 + arm.activation_jitter * drift)
     delta_c = activation - cocontraction
@@ -531,7 +529,7 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
     if emg_rate == fs:
         emg_act, emg_time = activation, None
     else:
-        emg_act = resample(activation, fs, emg_rate, antialias=False)
+        emg_act = signals.resample(activation, fs, emg_rate, antialias=False)
         emg_time = jnp.arange(emg_act.shape[0], dtype=dtype) / emg_rate
     emg = synthesize_emg(k_emg, arm, emg_act, emg_rate)
     time = jnp.arange(n, dtype=dtype) / fs
