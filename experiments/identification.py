@@ -144,12 +144,9 @@ def _window_study(arm, seed, n_trials, duration, ends, level=0.3):
 
 
 def _plot_windows(path, ends, errors):
-    import matplotlib
+    from jaxskill.plot import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from jaxskill.io import atomic_write
+    plt = pyplot()
 
     err = np.asarray(errors) * 100
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
@@ -162,17 +159,14 @@ def _plot_windows(path, ends, errors):
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+    save(fig, path)
     plt.close(fig)
 
 
 def _plot(path, res, levels):
-    import matplotlib
+    from jaxskill.plot import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from jaxskill.io import atomic_write
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharey=False)
     s_line = np.linspace(0, 0.6, 50)
@@ -189,7 +183,7 @@ def _plot(path, res, levels):
     axes[0].legend(fontsize=7)
     fig.suptitle("sEMG-to-endpoint-stiffness map (seed 000 Fig. 7 analog)")
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+    save(fig, path)
     plt.close(fig)
 
 

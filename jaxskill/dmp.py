@@ -104,12 +104,6 @@ def _forcing_amplitude(formulation, k, start, goal):
     return jnp.ones_like(goal), jnp.zeros_like(goal)
 
 
-def _gradient(y, dt):
-    """``numpy.gradient`` along axis 0 (central inside, one-sided at the ends)."""
-    inner = (y[2:] - y[:-2]) / (2 * dt)
-    return jnp.concatenate([(y[1:2] - y[:1]) / dt, inner, (y[-1:] - y[-2:-1]) / dt], axis=0)
-
-
 def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: float = 0.0,
         method: str = "ridge", stiffness: float | None = None, overlap: float | None = None) -> DMP:
     """Fit a DMP to one demonstration ``y`` ``(T, D)`` sampled every ``dt`` seconds.
@@ -170,8 +164,9 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
                 "term (g - x0) f(s) vanishes there, so the shape cannot be learned (its weights are set to "
                 "0 and the channel rolls out as a constant). Use formulation='park' or "
                 "'movement_primitives' for such channels.", stacklevel=2)
-    yd = _gradient(y, dt).at[-1].set(0.0)
-    ydd = _gradient(yd, dt).at[-1].set(0.0)
+    # numpy.gradient's estimate, as movement_primitives: central inside, one-sided at the ends
+    yd = jnp.gradient(y, dt, axis=0).at[-1].set(0.0)
+    ydd = jnp.gradient(yd, dt, axis=0).at[-1].set(0.0)
     d = 2.0 * jnp.sqrt(k)
     force = tau**2 * ydd - k * (goal - y) + d * tau * yd  # = A(s), (T, D)
     s = phase(jnp.arange(n, dtype=y.dtype) * dt, tau)

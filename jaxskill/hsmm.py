@@ -63,11 +63,14 @@ def duration_logpmf(hsmm: HSMM):
     return logp - jax.nn.logsumexp(logp, axis=0, keepdims=True)
 
 
+def _component_loglik(means, covariances, x):
+    """``(T, K)`` Gaussian log likelihood of every sample ``x`` ``(T, D)`` under every state."""
+    return jax.vmap(lambda m, c: log_gaussian(x, m, c), out_axes=1)(means, covariances)
+
+
 def _emission_loglik(hsmm: HSMM, x, in_idx):
     idx = np.arange(hsmm.means.shape[-1]) if in_idx is None else np.asarray(in_idx, int).reshape(-1)
-    mu = hsmm.means[:, idx]
-    cov = hsmm.covariances[:, idx][:, :, idx]
-    return jax.vmap(lambda m, c: log_gaussian(x, m, c), out_axes=1)(mu, cov)  # (T, K)
+    return _component_loglik(hsmm.means[:, idx], hsmm.covariances[:, idx][:, :, idx], x)
 
 
 def _forward_from_loglik(hsmm: HSMM, log_b):
@@ -245,7 +248,7 @@ def fit_hsmm(key, demos, n_states: int, *, mask=None, n_iter: int = 50, reg: flo
 
     def e_step(params):
         pi, trans, means, cov = params
-        log_b = jax.vmap(lambda d: jax.vmap(lambda mu, c: log_gaussian(d, mu, c), out_axes=1)(means, cov))(x)
+        log_b = jax.vmap(lambda d: _component_loglik(means, cov, d))(x)
         g, xi, ll = jax.vmap(lambda lb, mk: _hmm_posteriors(jnp.log(pi + 1e-300), jnp.log(trans + 1e-300),
                                                             lb, mk))(log_b, mask)
         penalty = -0.5 * c_prior * jnp.sum(jnp.trace(jnp.linalg.solve(cov, jnp.broadcast_to(prior, cov.shape)),

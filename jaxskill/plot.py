@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["dmp_reproduction", "gmm_ellipses", "hsmm_states", "save"]
+__all__ = ["dmp_reproduction", "gmm_ellipses", "hsmm_states", "save", "pyplot"]
 
 
-def _plt():
+def pyplot():
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -33,7 +34,7 @@ def save(fig, path) -> None:
 def dmp_reproduction(demo, reproduced, dt: float, *, labels=None, generalized=None, path=None):
     """Demonstration ``(T, D)`` vs reproduction ``(T', D)`` (and optional generalizations, each
     ``(T'', D)`` with a label in the dict ``generalized``), one panel per channel."""
-    plt = _plt()
+    plt = pyplot()
     demo, reproduced = np.asarray(demo), np.asarray(reproduced)
     d = demo.shape[1]
     labels = labels or [f"channel {i}" for i in range(d)]
@@ -62,7 +63,7 @@ def _ellipse(mean, cov, n_sigma):
 
 def gmm_ellipses(gmm, x, dims=(0, 1), *, labels=None, ax=None, path=None):
     """Scatter of ``x`` ``(N, D)`` in ``dims`` with each component's 1- and 2-sigma ellipse."""
-    plt = _plt()
+    plt = pyplot()
     dims = list(dims)
     x = np.asarray(x)
     fig = None
@@ -89,7 +90,7 @@ def gmm_ellipses(gmm, x, dims=(0, 1), *, labels=None, ax=None, path=None):
 def hsmm_states(t, reference, outputs: dict, h, *, demos: dict | None = None, path=None):
     """Reference input ``(T, d)``, reproduced outputs (name -> ``(T,)``) over the demonstrations
     (name -> ``(M, T)``, optional), and the HSMM state weights ``h`` ``(T, K)`` as stacked areas."""
-    plt = _plt()
+    plt = pyplot()
     t = np.asarray(t)
     n_out = len(outputs)
     fig, axes = plt.subplots(n_out + 2, 1, figsize=(8, 2.0 * (n_out + 2)), sharex=True)

@@ -28,3 +28,15 @@ def quiet_subject():
 
     return eqx.tree_at(lambda a: (a.reflex_gain, a.tremor_force, a.activation_jitter), human.default_subject(),
                        (jnp.array(0.0), jnp.array(0.0), jnp.array(0.0)))
+
+
+def load_experiment(name):
+    """Import ``experiments/<name>.py`` as a module (the scripts are not a package)."""
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).parents[1] / "experiments" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

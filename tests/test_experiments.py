@@ -1,17 +1,8 @@
 """The experiments run end to end at --quick size and write every number they print."""
 
-import importlib.util
 import json
-import pathlib
 
-ROOT = pathlib.Path(__file__).parents[1]
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "experiments" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from conftest import load_experiment as _load
 
 
 def test_identification_quick(tmp_path):

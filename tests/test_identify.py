@@ -151,13 +151,9 @@ def test_fit_emg_stiffness_recovers_line(x64):
 
 
 def test_wrist_angles_and_wrench(x64):
-    import importlib.util
-    import pathlib
+    from conftest import load_experiment
 
-    spec = importlib.util.spec_from_file_location(
-        "wrist", pathlib.Path(__file__).parents[1] / "experiments" / "wrist_tooling.py")
-    wrist = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(wrist)
+    wrist = load_experiment("wrist_tooling")
     angles = np.array([0.2, -0.4, 0.3])
     R = wrist.rotation(*angles)
     np.testing.assert_allclose(I.wrist_angles(R), angles, rtol=1e-12)
@@ -172,13 +168,9 @@ def test_wrist_angles_and_wrench(x64):
 
 
 def test_wrist_experiment_within_2_percent():
-    import importlib.util
-    import pathlib
+    from conftest import load_experiment
 
-    spec = importlib.util.spec_from_file_location(
-        "wrist", pathlib.Path(__file__).parents[1] / "experiments" / "wrist_tooling.py")
-    wrist = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(wrist)
+    wrist = load_experiment("wrist_tooling")
     for seed in range(4):
         R, W, R0, delta = wrist.simulate_wrist(jax.random.PRNGKey(seed), k=10.0, b=1.9, t0=0.5)
         k, b, k_el = wrist.estimate(R, W, R0, delta, 100.0)
