@@ -1,0 +1,203 @@
+"""Loading an arm on MJX, what a controller observes, and the controlled step as one ``lax.scan``.
+
+A control step follows MuJoCo's ``mj_step1`` / ``mj_step2`` split: position- and velocity-dependent
+quantities are computed at the current state (kinematics, site Jacobians, the bias force
+``C(q, qdot) qdot + g(q)`` used for gravity and Coriolis compensation), the policy reads them and sets
+the joint torques and the external forces on the tool, then actuation, acceleration and the
+semi-implicit Euler update run. Native MuJoCo does exactly the same with ``mj_step1``, writing
+``ctrl`` / ``qfrc_applied``, and ``mj_step2``; :func:`native_step` is that reference.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from jaxtyping import Array, Float
+from mujoco import mjx
+
+from . import arms
+
+REQUIRED_SITES = ("ee", "ft")
+
+
+class Arm(eqx.Module):
+    """An arm scene loaded from MJCF: the native model (static), its MJX copy and the names that matter.
+
+    ``model`` is the MJX :class:`mujoco.mjx.Model` (a pytree; batch its fields to vary a scene).
+    ``n_arm`` is the number of arm joints (the first ``n_arm`` dofs); scene objects come after.
+    """
+
+    model: mjx.Model
+    native: mujoco.MjModel = eqx.field(static=True)
+    n_arm: int = eqx.field(static=True)
+    ee_site: int = eqx.field(static=True)
+    ft_site: int = eqx.field(static=True)
+    tool_body: int = eqx.field(static=True)
+    home: tuple = eqx.field(static=True)
+
+
+def load(source: str = "ur5", *, n_arm: int | None = None, home=None) -> Arm:
+    """Load an arm: a shipped name (``'ur5'``, ``'iiwa7'``), a path to an MJCF file or an MJCF string.
+
+    Args:
+        source: arm name, file path or XML text.
+        n_arm: number of arm joints; default: the number of motors.
+        home: the arm's home joint angles ``(n_arm,)`` in rad; default: the shipped arm's home pose
+            (when the model is named after one) or ``qpos0``.
+
+    Raises:
+        ValueError: the file is missing, the XML does not compile, or the ``ee`` / ``ft`` sites are absent.
+    """
+    if source in arms.ARMS:
+        native = mujoco.MjModel.from_xml_path(str(arms.xml_path(source)))
+    elif source.lstrip().startswith("<"):
+        try:
+            native = mujoco.MjModel.from_xml_string(source)
+        except ValueError as err:
+            raise ValueError(f"source: the MJCF does not compile: {err}") from err
+    else:
+        path = pathlib.Path(source)
+        if not path.is_file():
+            raise ValueError(f"source must be one of {sorted(arms.ARMS)}, an MJCF file or MJCF text; "
+                             f"no file at {str(path)!r}.")
+        native = mujoco.MjModel.from_xml_path(str(path))
+    for site in REQUIRED_SITES:
+        if mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, site) < 0:
+            raise ValueError(f"source: the MJCF has no site named {site!r}; an arm needs an end-effector "
+                             f"site 'ee' and a force/torque-sensor site 'ft'.")
+    n_arm = int(native.nu) if n_arm is None else int(n_arm)
+    if not 0 < n_arm <= native.nv:
+        raise ValueError(f"n_arm must be in [1, {native.nv}], got {n_arm}.")
+    ee = int(mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, "ee"))
+    ft = int(mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, "ft"))
+    qpos = np.array(native.qpos0, dtype=float)
+    model_name = bytes(native.names).split(b"\x00", 1)[0].decode()  # the model's name comes first
+    if home is None and model_name in arms.ARMS:
+        home = arms.ARMS[model_name].home
+    if home is not None:
+        home = np.asarray(home, dtype=float)
+        if home.shape != (n_arm,):
+            raise ValueError(f"home must have shape ({n_arm},), got {home.shape}.")
+        qpos[:n_arm] = home
+    return Arm(model=mjx.put_model(native), native=native, n_arm=n_arm, ee_site=ee, ft_site=ft,
+               tool_body=int(native.site_bodyid[ee]), home=tuple(float(x) for x in qpos))
+
+
+def make_data(arm: Arm, qpos=None, qvel=None, model: mjx.Model | None = None) -> mjx.Data:
+    """An MJX state at ``qpos`` (default :func:`home`) and ``qvel`` (default zero)."""
+    model = arm.model if model is None else model
+    d = mjx.make_data(arm.native)
+    qpos = np.asarray(arm.home) if qpos is None else qpos
+    qpos = jnp.asarray(qpos, d.qpos.dtype)
+    if qpos.shape != d.qpos.shape:
+        raise ValueError(f"qpos must have shape {d.qpos.shape}, got {qpos.shape}.")
+    d = d.replace(qpos=qpos)
+    if qvel is not None:
+        d = d.replace(qvel=jnp.asarray(qvel, d.qvel.dtype))
+    return d
+
+
+class Observation(eqx.Module):
+    """What a controller sees at one instant (after the position/velocity stage of the step).
+
+    Shapes: ``q, qdot (n_arm,)`` rad, rad/s; ``pos (3,)`` m and ``rot (3, 3)`` of the ``ee`` site;
+    ``vel (6,)`` its linear (m/s) and angular (rad/s) velocity in the world frame; ``jac (6, n_arm)``;
+    ``bias (n_arm,)`` = C(q, qdot) qdot + g(q) in N·m; ``time`` s.
+    """
+
+    q: Float[Array, " n"]
+    qdot: Float[Array, " n"]
+    pos: Float[Array, "3"]
+    rot: Float[Array, "3 3"]
+    vel: Float[Array, "6"]
+    jac: Float[Array, "6 n"]
+    bias: Float[Array, " n"]
+    time: Float[Array, ""]
+
+
+def site_jacobian(arm: Arm, model: mjx.Model, d: mjx.Data, site: int) -> Float[Array, "6 nv"]:
+    """Linear (rows 0-2) and angular (rows 3-5) Jacobian of a site (needs the position stage)."""
+    jacp, jacr = mjx.jac(model, d, d.site_xpos[site], arm.native.site_bodyid[site])
+    return jnp.concatenate([jacp.T, jacr.T], axis=0)
+
+
+def observe(arm: Arm, model: mjx.Model, d: mjx.Data) -> Observation:
+    n = arm.n_arm
+    jac = site_jacobian(arm, model, d, arm.ee_site)
+    return Observation(q=d.qpos[:n], qdot=d.qvel[:n], pos=d.site_xpos[arm.ee_site],
+                       rot=d.site_xmat[arm.ee_site].reshape(3, 3), vel=jac @ d.qvel, jac=jac[:, :n],
+                       bias=d.qfrc_bias[:n], time=d.time)
+
+
+def ee_force_to_joints(arm: Arm, model: mjx.Model, d: mjx.Data, force, point=None, body=None):
+    """Generalized force (nv,) of a world-frame force (3,) applied at ``point`` on ``body``
+    (default: the ``ee`` site on the tool)."""
+    point = d.site_xpos[arm.ee_site] if point is None else point
+    body = arm.tool_body if body is None else body
+    return mjx.apply_ft(model, d, force, jnp.zeros(3, force.dtype), point, body)
+
+
+# A policy maps (observation, MJX state, its own carry, this step's input) to
+# (joint torques (n_arm,), extra generalized force (nv,), new carry, per-step output pytree).
+Policy = Callable
+
+
+def controlled_step(arm: Arm, model: mjx.Model, d: mjx.Data, policy: Policy, carry, inp):
+    """One control step: position and velocity stage, the policy, then actuation and Euler.
+
+    The motors clamp the torques to their ``ctrlrange`` (the published limits), as MuJoCo does.
+    """
+    d = mjx.fwd_position(model, d)
+    d = mjx.fwd_velocity(model, d)
+    obs = observe(arm, model, d)
+    tau, qfrc, carry, out = policy(obs, d, carry, inp)
+    d = d.replace(ctrl=tau.astype(d.ctrl.dtype), qfrc_applied=qfrc.astype(d.qfrc_applied.dtype))
+    d = mjx.fwd_actuation(model, d)
+    d = mjx.fwd_acceleration(model, d)
+    if d._impl.efc_J.size == 0:  # no constraint rows: the smooth acceleration is the acceleration
+        d = d.replace(qacc=d.qacc_smooth)
+    else:
+        d = mjx.solve(model, d)
+    d = mjx.euler(model, d)
+    return d, carry, obs, out
+
+
+def simulate(arm: Arm, model: mjx.Model, d: mjx.Data, policy: Policy, carry, inputs, n_steps: int):
+    """Run ``n_steps`` control steps as one ``lax.scan``.
+
+    Args:
+        arm, model: the scene (``model`` may differ from ``arm.model`` in batched fields).
+        d: initial MJX state.
+        policy: see :data:`Policy`.
+        carry: the policy's initial carry (e.g. the admittance reference).
+        inputs: pytree with leading axis ``n_steps`` (reference samples), or None.
+        n_steps: number of steps (``model.opt.timestep`` s each).
+
+    Returns:
+        ``(final state, observations, outputs)`` with a leading time axis on the last two.
+    """
+    def body(state, inp):
+        d, c = state
+        d, c, obs, out = controlled_step(arm, model, d, policy, c, inp)
+        return (d, c), (obs, out)
+
+    (d, carry), (obs, out) = jax.lax.scan(body, (d, carry), inputs, length=n_steps)
+    return d, obs, out
+
+
+def native_step(native: mujoco.MjModel, data: mujoco.MjData, policy_np) -> None:
+    """The native MuJoCo counterpart of :func:`controlled_step` (the test reference).
+
+    ``policy_np(data) -> (ctrl, qfrc_applied)`` reads ``data`` after ``mj_step1``.
+    """
+    mujoco.mj_step1(native, data)
+    ctrl, qfrc = policy_np(data)
+    data.ctrl[:] = ctrl
+    data.qfrc_applied[:] = qfrc
+    mujoco.mj_step2(native, data)
