@@ -174,6 +174,17 @@ def arm_xml(spec: ArmSpec) -> str:
     return "\n".join(lines) + "\n"
 
 
+def scene_xml(arm: str, *, world: str = "", sections: str = "", tool: str = "") -> str:
+    """A shipped arm's MJCF with scene elements added: ``world`` inside ``<worldbody>``, ``tool`` inside
+    the tool body (payloads), ``sections`` at the top level (``<tendon>``, ``<equality>``, ...)."""
+    xml = xml_path(arm).read_text()
+    tool_tag = '<site name="ft"'
+    if tool:
+        xml = xml.replace(tool_tag, tool.strip() + "\n" + tool_tag, 1)
+    xml = xml.replace("  </worldbody>", world.rstrip() + "\n  </worldbody>", 1)
+    return xml.replace("</mujoco>", sections.rstrip() + "\n</mujoco>", 1)
+
+
 def xml_path(name: str) -> pathlib.Path:
     """Path of a shipped arm MJCF (``'ur5'`` or ``'iiwa7'``)."""
     if name not in ARMS:

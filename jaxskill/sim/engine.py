@@ -21,6 +21,7 @@ import numpy as np
 from jaxtyping import Array, Float
 from mujoco import mjx
 
+from .. import control
 from . import arms
 
 REQUIRED_SITES = ("ee", "ft")
@@ -201,3 +202,29 @@ def native_step(native: mujoco.MjModel, data: mujoco.MjData, policy_np) -> None:
     data.ctrl[:] = ctrl
     data.qfrc_applied[:] = qfrc
     mujoco.mj_step2(native, data)
+
+
+def forward_kinematics(arm: Arm, q, model: mjx.Model | None = None):
+    """Position (3,) and rotation (3, 3) of the ``ee`` site at arm joint angles ``q (n_arm,)``."""
+    model = arm.model if model is None else model
+    d = mjx.make_data(arm.native)
+    qpos = jnp.asarray(arm.home, d.qpos.dtype).at[: arm.n_arm].set(q)
+    d = mjx.kinematics(model, d.replace(qpos=qpos))
+    return d.site_xpos[arm.ee_site], d.site_xmat[arm.ee_site].reshape(3, 3)
+
+
+def inverse_kinematics(arm: Arm, pos, rot=None, q0=None, *, n_iter: int = 60, tol: float = 1e-4,
+                       model: mjx.Model | None = None) -> control.IKResult:
+    """Joint angles that put the ``ee`` site at ``pos (3,)`` with orientation ``rot (3, 3)`` (default:
+    the home orientation), by damped least squares from ``q0`` (default: home). An unreachable target
+    comes back with ``converged = False`` (check it)."""
+    q0 = jnp.asarray(arm.home[: arm.n_arm]) if q0 is None else jnp.asarray(q0)
+    if rot is None:
+        rot = forward_kinematics(arm, jnp.asarray(arm.home[: arm.n_arm]), model)[1]
+
+    def task(q):
+        p, r = forward_kinematics(arm, q, model)
+        return jnp.concatenate([p, control.orientation_error(r, rot)])
+
+    target = jnp.concatenate([jnp.asarray(pos, q0.dtype), jnp.zeros(3, q0.dtype)])
+    return control.ik_dls(task, q0, target, n_iter=n_iter, damping=1e-4, tol=tol)

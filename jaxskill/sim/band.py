@@ -1,0 +1,193 @@
+"""Seed 000's elastic-band task on the UR5 under admittance control (section 3.2, Fig. 6, 9-11).
+
+The band is a spatial tendon from the tool tip (site ``ee``) to an anchor low on the pole, a spring that
+only pulls (MuJoCo's dead band ``springlength="0 L0"``). The robot must carry the band's free end from
+its grip point up over the pole top and down on the far side. The reference passes the pole top with
+``clearance``; under admittance control the tool deviates from it by about ``f / K_d``, so the task
+succeeds when the tool still clears the pole top while the band pulls it down: the **margin** is the
+tool's height above the pole top where it crosses the pole (a smooth, differentiable weighting by the
+horizontal distance to the pole), success is ``margin > 0``.
+
+The controller is seed 000 eq. 10 in discrete time, ``B_d (xdot - xdot_d) + K_d (x - x_d) = f_ext``,
+with ``K_d(t)`` from the stiffness profile and ``B_d = 2 zeta sqrt(K_d m)`` from a damping ratio; its
+output drives the inner position servo (:mod:`jaxskill.sim.servo`). ``f_ext`` is what the flange F/T
+sensor reads of the band (the band's tension along the band).
+
+A band is rated by the force that stretches it over the pole: a 10 lb band needs 44.5 N at the pole
+top, a 20 lb band twice that (``band_stiffness``).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+from mujoco import mjx
+
+from .. import control
+from .._checks import as_float_array, check_finite
+from . import arms, engine, servo
+
+LBF = 4.4482216  # N per pound-force
+
+
+class BandGeometry(eqx.Module):
+    """Where things are (m, UR5 base frame; the task lies in the plane ``y``)."""
+
+    y: float = eqx.field(static=True, default=-0.11)
+    pole_x: float = eqx.field(static=True, default=-0.45)
+    pole_top: float = eqx.field(static=True, default=0.35)
+    anchor_z: float = eqx.field(static=True, default=-0.14)
+    start: tuple = eqx.field(static=True, default=(-0.36, 0.0))
+    place: tuple = eqx.field(static=True, default=(-0.56, 0.28))
+    clearance: float = eqx.field(static=True, default=0.076)
+    rest_length: float = eqx.field(static=True, default=0.15)
+    # timing (s): hold, carry to the pole top, carry down the far side, hold
+    durations: tuple = eqx.field(static=True, default=(0.5, 2.5, 1.5, 0.5))
+
+    @property
+    def anchor(self):
+        return np.array([self.pole_x, self.y, self.anchor_z])
+
+    @property
+    def waypoint(self):
+        return np.array([self.pole_x, self.y, self.pole_top + self.clearance])
+
+
+def band_stiffness(pounds, geometry: BandGeometry = BandGeometry()):
+    """Band stiffness (N/m) such that stretching it to the pole-top waypoint takes ``pounds`` lbf."""
+    stretch = np.linalg.norm(geometry.waypoint - geometry.anchor) - geometry.rest_length
+    return jnp.asarray(pounds) * LBF / stretch
+
+
+def build(geometry: BandGeometry = BandGeometry(), arm: str = "ur5") -> engine.Arm:
+    """The arm with the pole, the anchor and the band (stiffness 1 N/m; set ``tendon_stiffness``, or
+    use :func:`with_band`)."""
+    g = geometry
+    world = f"""
+    <site name="anchor" pos="{g.pole_x} {g.y} {g.anchor_z}" size="0.01" rgba="0 0.6 0 1"/>
+    <geom name="pole" type="cylinder" pos="{g.pole_x} {g.y + 0.03} {(g.pole_top + g.anchor_z - 0.06) / 2}"
+          size="0.012 {(g.pole_top - g.anchor_z + 0.06) / 2}"
+          rgba="0.4 0.4 0.45 1"/>"""
+    sections = f"""
+  <tendon>
+    <spatial name="band" stiffness="1" springlength="0 {g.rest_length}" damping="0.5" width="0.004"
+             rgba="0.9 0.2 0.2 1">
+      <site site="ee"/>
+      <site site="anchor"/>
+    </spatial>
+  </tendon>"""
+    return engine.load(arms.scene_xml(arm, world=world, sections=sections))
+
+
+def with_band(model: mjx.Model, stiffness) -> mjx.Model:
+    """``model`` with the band's stiffness (N/m) set; vmap over ``stiffness`` for a batch of bands."""
+    return model.replace(tendon_stiffness=jnp.reshape(jnp.asarray(stiffness, model.tendon_stiffness.dtype), (1,)))
+
+
+def reference_path(geometry: BandGeometry = BandGeometry(), dt: float = 0.002) -> Float[Array, "T 3"]:
+    """The demonstrated tool path (minimum jerk between grip point, pole-top waypoint and placement)."""
+    from ..demos import minimum_jerk
+
+    g = geometry
+    pts = np.array([[g.start[0], g.y, g.start[1]], [g.start[0], g.y, g.start[1]], g.waypoint,
+                    [g.place[0], g.y, g.place[1]], [g.place[0], g.y, g.place[1]]])
+    edges = np.concatenate([[0.0], np.cumsum(g.durations)])
+    t = np.arange(int(round(edges[-1] / dt)) + 1) * dt
+    seg = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(g.durations) - 1)
+    u = (t - edges[seg]) / np.asarray(g.durations)[seg]
+    s = np.asarray(minimum_jerk(jnp.asarray(u)))[:, None]
+    return jnp.asarray(pts[seg] + (pts[seg + 1] - pts[seg]) * s)
+
+
+def band_force(arm: engine.Arm, model: mjx.Model, d: mjx.Data) -> Float[Array, "3"]:
+    """Force of the band on the tool (N, world frame): tension beyond the rest length, towards the anchor."""
+    p = d.site_xpos[arm.ee_site]
+    a = d.site_xpos[arm.native.site("anchor").id]
+    length = d.ten_length[0]
+    tension = model.tendon_stiffness[0] * jnp.maximum(length - model.tendon_lengthspring[0, 1], 0.0)
+    return tension * (a - p) / length
+
+
+def clearance_margin(pos, geometry: BandGeometry, pole_top=None, width: float = 0.01):
+    """Smooth signed height (m) of the tool above the pole top where it crosses the pole: the mean of
+    ``z - pole_top`` weighted by ``exp(-(x - pole_x)^2 / (2 width^2))`` over the trajectory ``pos (T, 3)``."""
+    pole_top = geometry.pole_top if pole_top is None else pole_top
+    logw = -0.5 * ((pos[:, 0] - geometry.pole_x) / width) ** 2
+    w = jax.nn.softmax(logw)
+    return jnp.sum(w * (pos[:, 2] - pole_top))
+
+
+class BandRollout(eqx.Module):
+    """One reproduction: tool position ``pos``, admittance command ``cmd``, reference ``ref``, band force
+    on the tool ``force`` (T, 3); the ``stiffness`` used (T, 3); ``error = |pos - ref|`` (T,);
+    ``margin`` (m) and ``success``."""
+
+    pos: Float[Array, "T 3"]
+    cmd: Float[Array, "T 3"]
+    ref: Float[Array, "T 3"]
+    force: Float[Array, "T 3"]
+    stiffness: Float[Array, "T 3"]
+    error: Float[Array, " T"]
+    margin: Float[Array, ""]
+    success: Array
+
+
+def initial_state(arm: engine.Arm, path) -> mjx.Data:
+    """The arm at rest with the tool on the first point of ``path`` (home orientation)."""
+    ik = engine.inverse_kinematics(arm, path[0])
+    qpos = jnp.asarray(arm.home, ik.q.dtype).at[: arm.n_arm].set(ik.q)
+    d = engine.make_data(arm, qpos)
+    return eqx.error_if(d, ~ik.converged, "the band task's start point is out of the arm's reach.")
+
+
+def rollout(arm: engine.Arm, model: mjx.Model, d0: mjx.Data, path, stiffness, *, geometry=BandGeometry(),
+            pole_top=None, damping_ratio=1.0, mass: float = 5.0, gains: servo.ServoGains | None = None
+            ) -> BandRollout:
+    """Reproduce the skill: admittance (seed 000 eq. 10) around ``path`` with stiffness ``K_d(t)``.
+
+    Args:
+        arm, model: the scene from :func:`build` (``model`` with the band stiffness set).
+        d0: initial state (:func:`initial_state`).
+        path: ``(T, 3)`` reference tool positions x_d at the model's time step (m).
+        stiffness: ``(T, 3)`` (or ``(3,)``) admittance stiffness K_d per axis (N/m, >= 0).
+        geometry: task geometry; ``pole_top`` overrides its pole height (a traced variation).
+        damping_ratio, mass: ``B_d = 2 zeta sqrt(K_d m)`` (``m`` kg, the nominal mass the ratio refers to).
+        gains: inner servo gains (default: the UR5's).
+
+    Returns:
+        :class:`BandRollout`.
+    """
+    path = as_float_array("path", path)
+    if path.ndim != 2 or path.shape[1] != 3:
+        raise ValueError(f"path must have shape (T, 3), got {path.shape}.")
+    n = path.shape[0]
+    stiffness = as_float_array("stiffness", stiffness)
+    if stiffness.shape == (3,):
+        stiffness = jnp.broadcast_to(stiffness, (n, 3))
+    if stiffness.shape != (n, 3):
+        raise ValueError(f"stiffness must have shape (3,) or ({n}, 3) to match path, got {stiffness.shape}.")
+    stiffness = check_finite("stiffness", stiffness)
+    gains = servo.UR5_GAINS if gains is None else gains
+    dt = float(arm.native.opt.timestep)
+    vel = jnp.gradient(path, dt, axis=0)
+    damping = jax.vmap(control.admittance_damping, (0, None, None))(stiffness, damping_ratio, mass)
+    rot_des = engine.forward_kinematics(arm, d0.qpos[: arm.n_arm], model)[1]
+    nv = arm.native.nv
+
+    def policy(obs, d, carry, inp):
+        x_cmd, q_ref = carry
+        x_d, v_d, k, b = inp
+        f = band_force(arm, model, d)
+        x_next, v_cmd = control.admittance_step(x_cmd, x_d, v_d, f, k, b, dt)
+        qd_ref = servo.reference_rate(obs, x_cmd, v_cmd, rot_des, gains)
+        tau = servo.torque(obs, q_ref, qd_ref, gains)
+        return tau, jnp.zeros(nv, tau.dtype), (x_next, q_ref + dt * qd_ref), (x_cmd, f)
+
+    carry0 = (path[0], d0.qpos[: arm.n_arm])
+    _, obs, (cmd, force) = engine.simulate(arm, model, d0, policy, carry0, (path, vel, stiffness, damping), n)
+    margin = clearance_margin(obs.pos, geometry, pole_top)
+    return BandRollout(pos=obs.pos, cmd=cmd, ref=path, force=force, stiffness=stiffness,
+                       error=jnp.linalg.norm(obs.pos - path, axis=-1), margin=margin, success=margin > 0)
