@@ -228,3 +228,26 @@ def inverse_kinematics(arm: Arm, pos, rot=None, q0=None, *, n_iter: int = 60, to
 
     target = jnp.concatenate([jnp.asarray(pos, q0.dtype), jnp.zeros(3, q0.dtype)])
     return control.ik_dls(task, q0, target, n_iter=n_iter, damping=1e-4, tol=tol)
+
+
+def ik_path(arm: Arm, path, rot=None, *, every: int = 5, model: mjx.Model | None = None):
+    """Joint angles ``(T, n_arm)`` along a tool path ``(T, 3)`` (orientation ``rot``, default home) by
+    warm-started IK on every ``every``-th sample, linearly interpolated between; also returns whether
+    every solve converged (an unreachable stretch of the path is flagged, not hidden)."""
+    idx = np.unique(np.append(np.arange(0, path.shape[0], every), path.shape[0] - 1))
+    coarse = path[idx]
+    if rot is None:
+        rot = forward_kinematics(arm, jnp.asarray(arm.home[: arm.n_arm]), model)[1]
+
+    def solve(q_prev, p):
+        res = inverse_kinematics(arm, p, rot, q_prev, n_iter=20, model=model)
+        return res.q, (res.q, res.converged)
+
+    # The first point is solved from home by repeating it, so one compiled solve serves the whole path.
+    n_lead = 3
+    q0 = jnp.asarray(arm.home[: arm.n_arm], path.dtype)
+    _, (qs, ok) = jax.lax.scan(solve, q0, jnp.concatenate([jnp.repeat(coarse[:1], n_lead, 0), coarse]))
+    qs, ok = qs[n_lead:], ok[n_lead:]
+    t = jnp.arange(path.shape[0], dtype=qs.dtype)
+    q = jax.vmap(lambda col: jnp.interp(t, jnp.asarray(idx, qs.dtype), col), in_axes=1, out_axes=1)(qs)
+    return q, jnp.all(ok)

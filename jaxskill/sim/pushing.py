@@ -127,24 +127,6 @@ class PushGains(eqx.Module):
     sigma: Float[Array, "6"] = eqx.field(converter=jnp.asarray, default=(3.0, 3.0, 3.0, 0.4, 0.4, 0.4))
 
 
-def joint_reference(arm: engine.Arm, path_world, *, every: int = 5):
-    """``q*`` along a world path ``(T, 3)`` (home orientation) by warm-started IK on every ``every``-th
-    sample, linearly interpolated; also returns whether every solve converged."""
-    coarse = path_world[::every]
-    rot = engine.forward_kinematics(arm, jnp.asarray(arm.home[: arm.n_arm]))[1]
-
-    def solve(q_prev, p):
-        res = engine.inverse_kinematics(arm, p, rot, q_prev, n_iter=20)
-        return res.q, (res.q, res.converged)
-
-    ik0 = engine.inverse_kinematics(arm, coarse[0], rot, n_iter=80)
-    _, (qs, ok) = jax.lax.scan(solve, ik0.q, coarse)
-    t_coarse = jnp.arange(coarse.shape[0]) * every
-    t = jnp.arange(path_world.shape[0])
-    q = jax.vmap(lambda col: jnp.interp(t, t_coarse, col), in_axes=1, out_axes=1)(qs)
-    return q, jnp.all(ok) & ik0.converged
-
-
 def rollout(arm: engine.Arm, model: mjx.Model, path_uv, stiffness, force, *, scene: PushScene = PushScene(),
             gains: PushGains = PushGains(), use_force: bool = True, q_ref=None) -> PushRollout:
     """Reproduce the pushes under eq. 14-19.
@@ -157,7 +139,7 @@ def rollout(arm: engine.Arm, model: mjx.Model, path_uv, stiffness, force, *, sce
         scene: object parameters (a variation).
         gains: the other axes' stiffness and the damping coefficients.
         use_force: include the feed-forward ``J^T F*`` (False = condition 2).
-        q_ref: precomputed ``q*`` (``joint_reference``); computed when None.
+        q_ref: precomputed ``q*`` (:func:`jaxskill.sim.engine.ik_path`); computed when None.
     """
     path_uv = as_float_array("path_uv", path_uv)
     if path_uv.ndim != 2 or path_uv.shape[1] != 2:
@@ -171,8 +153,8 @@ def rollout(arm: engine.Arm, model: mjx.Model, path_uv, stiffness, force, *, sce
     world = to_world(path_uv)
     vel = jnp.gradient(world, dt, axis=0)
     if q_ref is None:
-        q_ref, _ = joint_reference(arm, world)
-    nv, n_arm = arm.native.nv, arm.n_arm
+        q_ref, _ = engine.ik_path(arm, world)
+    n_arm = arm.n_arm
     push6 = jnp.concatenate([jnp.asarray(PUSH, world.dtype), jnp.zeros(3, world.dtype)])
     ff_on = jnp.asarray(use_force, world.dtype)  # a traced flag too: the conditions share one compilation
     # The task axes of k: push, side, vertical (world), then the three rotations.

@@ -1,0 +1,131 @@
+"""Seed 002's water-lifting task: carry a bottle over an obstacle to a goal under joint-space impedance.
+
+The bottle hangs ``hang`` m below the gripper; its weight and inertia act on the tool as an external
+force, ``f = m_p (g - a_tool)``, which the controller's dynamic model does not know (it compensates the
+arm, as seed 001 eq. 14 assumes), so the tool sags by about ``m_p g / k_z`` under the vertical
+stiffness. Payloads: one third, half and a full bottle (0.5 L -> 0.17, 0.25, 0.5 kg of water plus the
+bottle). The path rises over an obstacle of height ``obstacle_top`` between ``obstacle_x0`` and
+``obstacle_x1`` with a planned clearance, and ends at the goal.
+
+**Success** = the bottle's bottom clears the obstacle (smooth margin: a soft minimum of its height
+above the obstacle over the samples above it) **and** the tool arrives within ``goal_tolerance`` of
+the goal. The controller is :func:`jaxskill.control.joint_impedance_torque` (seed 001 eq. 14-19) with
+``q*`` from :func:`jaxskill.sim.engine.ik_path`.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+from mujoco import mjx
+
+from .. import control
+from .._checks import as_float_array, check_finite
+from ..demos import minimum_jerk
+from . import engine
+
+BOTTLE_MASS = 0.05  # kg, empty 0.5 L bottle
+WATER = 0.5  # kg, a full bottle's water
+PAYLOADS = {"third": BOTTLE_MASS + WATER / 3, "half": BOTTLE_MASS + WATER / 2, "full": BOTTLE_MASS + WATER}
+
+
+class LiftGeometry(eqx.Module):
+    """Task layout (m, UR5 base frame; the path lies in the plane ``y``) and timing (s)."""
+
+    y: float = eqx.field(static=True, default=-0.11)
+    start: tuple = eqx.field(static=True, default=(-0.30, 0.10))
+    goal: tuple = eqx.field(static=True, default=(-0.62, 0.10))
+    obstacle_x0: float = eqx.field(static=True, default=-0.50)
+    obstacle_x1: float = eqx.field(static=True, default=-0.42)
+    obstacle_top: float = eqx.field(static=True, default=0.12)
+    hang: float = eqx.field(static=True, default=0.10)
+    clearance: float = eqx.field(static=True, default=0.035)
+    goal_tolerance: float = eqx.field(static=True, default=0.02)
+    durations: tuple = eqx.field(static=True, default=(0.5, 1.5, 1.2, 1.5, 0.8))
+
+
+def reference_path(geometry: LiftGeometry = LiftGeometry(), dt: float = 0.002) -> Float[Array, "T 3"]:
+    """Tool path: hold, lift, carry over the obstacle (bottle bottom ``clearance`` above it), lower to the
+    goal, hold (minimum-jerk segments)."""
+    g = geometry
+    over_z = g.obstacle_top + g.hang + g.clearance
+    pts = np.array([[g.start[0], g.y, g.start[1]], [g.start[0], g.y, g.start[1]],
+                    [g.obstacle_x1 + 0.04, g.y, over_z], [g.obstacle_x0 - 0.04, g.y, over_z],
+                    [g.goal[0], g.y, g.goal[1]], [g.goal[0], g.y, g.goal[1]]])
+    edges = np.concatenate([[0.0], np.cumsum(g.durations)])
+    t = np.arange(int(round(edges[-1] / dt)) + 1) * dt
+    seg = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(g.durations) - 1)
+    u = (t - edges[seg]) / np.asarray(g.durations)[seg]
+    s = np.asarray(minimum_jerk(jnp.asarray(u)))[:, None]
+    return jnp.asarray(pts[seg] + (pts[seg + 1] - pts[seg]) * s)
+
+
+def build(arm: str = "ur5") -> engine.Arm:
+    return engine.load(arm)
+
+
+class LiftRollout(eqx.Module):
+    """Tool position ``pos (T, 3)``, the bottle bottom's height ``bottom (T,)``, stiffness used ``k (T,)``;
+    ``clearance`` (m, soft minimum over the obstacle), ``arrival`` error (m), margins ``(2,)``
+    (clearance, tolerance - arrival) and ``success``."""
+
+    pos: Float[Array, "T 3"]
+    bottom: Float[Array, " T"]
+    k: Float[Array, " T"]
+    clearance: Float[Array, ""]
+    arrival: Float[Array, ""]
+    margins: Float[Array, "2"]
+    success: Array
+
+
+def obstacle_clearance(pos, geometry: LiftGeometry, width: float = 0.002, temperature: float = 0.002):
+    """Soft minimum of the bottle bottom's height above the obstacle top (m) over the samples above the
+    obstacle: ``-T log sum_t w_t exp(-h_t / T) + T log sum_t w_t`` with log-weights falling off
+    quadratically (scale ``width``) outside the obstacle's x-extent, fast enough that the low parts of
+    the path elsewhere never dominate, and smooth for gradients."""
+    g = geometry
+    x = pos[:, 0]
+    logw = -(jax.nn.relu(g.obstacle_x0 - x) / width) ** 2 - (jax.nn.relu(x - g.obstacle_x1) / width) ** 2
+    height = pos[:, 2] - g.hang - g.obstacle_top
+    return -temperature * (jax.nn.logsumexp(logw - height / temperature) - jax.nn.logsumexp(logw))
+
+
+def rollout(arm: engine.Arm, model: mjx.Model, path, stiffness, payload, *, geometry: LiftGeometry = LiftGeometry(),
+            k_rest=(600.0, 600.0, 40.0, 40.0, 40.0), sigma=(3.0, 3.0, 3.0, 0.4, 0.4, 0.4), q_ref=None) -> LiftRollout:
+    """Carry ``payload`` kg along ``path (T, 3)`` with vertical stiffness ``stiffness`` (``(T,)`` or
+    scalar, N/m); the other axes keep ``k_rest`` (x, y: N/m; rotations: N·m/rad)."""
+    path = as_float_array("path", path)
+    if path.ndim != 2 or path.shape[1] != 3:
+        raise ValueError(f"path must have shape (T, 3), got {path.shape}.")
+    n = path.shape[0]
+    k_z = jnp.broadcast_to(check_finite("stiffness", as_float_array("stiffness", stiffness)), (n,))
+    dt = float(arm.native.opt.timestep)
+    vel = jnp.gradient(path, dt, axis=0)
+    if q_ref is None:
+        q_ref, _ = engine.ik_path(arm, path)
+    k_rest = jnp.asarray(k_rest, path.dtype)
+    sigma = jnp.asarray(sigma, path.dtype)
+    gravity = jnp.array([0.0, 0.0, -9.81], path.dtype)
+    payload = jnp.asarray(payload, path.dtype)
+
+    def policy(obs, d, carry, inp):
+        q_star, v_star, k_vert = inp
+        # Cartesian order (x, y, z, rotations): k = [x, y, z, rx, ry, rz].
+        k = jnp.concatenate([k_rest[:2], k_vert[None], k_rest[2:]])
+        xdot = jnp.concatenate([v_star, jnp.zeros(3, v_star.dtype)])
+        tau = control.joint_impedance_torque(obs.q, obs.qdot, q_star, xdot, obs.jac, k, sigma, tau_dyn=obs.bias)
+        acc = obs.jac[:3] @ d.qacc[: arm.n_arm]  # previous step's tool acceleration
+        qfrc = engine.ee_force_to_joints(arm, model, d, payload * (gravity - acc))
+        return tau, qfrc, carry, obs.pos[2] - geometry.hang
+
+    qpos0 = jnp.asarray(arm.home, q_ref.dtype).at[: arm.n_arm].set(q_ref[0])
+    d0 = engine.make_data(arm, qpos0)
+    _, obs, bottom = engine.simulate(arm, model, d0, policy, (), (q_ref, vel, k_z), n)
+    clearance = obstacle_clearance(obs.pos, geometry)
+    arrival = jnp.linalg.norm(obs.pos[-1] - path[-1])
+    margins = jnp.stack([clearance, geometry.goal_tolerance - arrival])
+    return LiftRollout(pos=obs.pos, bottom=bottom, k=k_z, clearance=clearance, arrival=arrival, margins=margins,
+                       success=jnp.all(margins > 0))
