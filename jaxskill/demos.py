@@ -17,7 +17,7 @@ from jaxtyping import Array, Bool, Float
 
 from . import human, signals
 
-__all__ = ["Demonstrations", "pushing_demonstrations", "minimum_jerk"]
+__all__ = ["Demonstrations", "pushing_demonstrations", "loaded_demonstration", "minimum_jerk"]
 
 
 class Demonstrations(eqx.Module):
@@ -140,3 +140,55 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     return (jnp.asarray(pad(pos2)), jnp.asarray(pad(vel2)), jnp.asarray(pad(stiff[:, None])),
             jnp.asarray(pad(force[:, None])), jnp.asarray(mask), jnp.asarray(bounds),
             jnp.asarray(pad(stiff_true[:, None])))
+
+
+def loaded_demonstration(key, path, load, dt: float, *, arm: human.HumanArm | None = None, rest: float = 0.1,
+                         peak: float = 0.7, lead: float = 0.15, emg_fs: float = 1000.0,
+                         camera_noise: float = 0.003) -> Demonstrations:
+    """One demonstration in which the demonstrator stiffens with the task's load (seed 000's elastic band).
+
+    The co-contraction follows the load, ``rest + (peak - rest) * load / max(load)``, a ``lead`` s ahead
+    (people stiffen in anticipation); the sEMG is synthesized from it and processed by seed 000's
+    pipeline, and the subject's per-axis map K = T_K S + K0 at the seed-000 posture gives the
+    endpoint stiffness (X, Y, Z). The hand path is seen by a skeleton-tracking camera: white noise of
+    ``camera_noise`` m (a Kinect v2's palm joint is ~mm-noisy).
+
+    Args:
+        key: PRNG key.
+        path: ``(T, 3)`` hand path (m), sampled every ``dt`` s.
+        load: ``(T,)`` the task's load (e.g. band tension, N); only its shape matters.
+        dt: sample period, s.
+        arm: demonstrator (default: the built-in subject).
+
+    Returns:
+        :class:`Demonstrations` with one demonstration: ``position`` (noisy), ``velocity``, ``stiffness``
+        ``(1, T, 3)`` (sEMG-estimated), ``true_stiffness`` (from the activation), ``force`` = ``load``.
+    """
+    arm = human.default_subject() if arm is None else arm
+    path = np.asarray(path, dtype=float)
+    load = np.asarray(load, dtype=float)
+    n = path.shape[0]
+    if path.ndim != 2 or path.shape[1] != 3:
+        raise ValueError(f"path must have shape (T, 3), got {path.shape}.")
+    if load.shape != (n,):
+        raise ValueError(f"load must have shape ({n},) to match path, got {load.shape}.")
+    q = jnp.asarray(human.POSTURE_ZHANG2025)
+    t_k = jnp.diag(jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c).K)(0.0))
+    k0 = jnp.diag(human.endpoint_impedance(arm, q, 0.0).K)
+    k_ref, k_emg, k_cam = jax.random.split(key, 3)
+    from .protocols import reference_emg
+
+    rest_emg, mvic_emg = reference_emg(k_ref, arm, emg_fs, duration=10.0)
+    rest_lvl = signals.emg_envelope_levels(rest_emg, emg_fs)
+    mvic_lvl = signals.emg_envelope_levels(mvic_emg, emg_fs)
+    t = np.arange(n) * dt
+    t_e = np.arange(int(round((n - 1) * dt * emg_fs)) + 1) / emg_fs
+    target = rest + (peak - rest) * load / max(float(load.max()), 1e-9)
+    act = np.interp(t_e + lead, t, target)
+    s_level, act_smooth = _emg_stiffness_level(k_emg, arm, jnp.asarray(act), emg_fs, rest_lvl, mvic_lvl)
+    stiff = np.stack([np.interp(t, t_e, np.asarray(t_k[i] * s_level + k0[i])) for i in range(3)], axis=1)
+    stiff_true = np.stack([np.interp(t, t_e, np.asarray(t_k[i] * act_smooth + k0[i])) for i in range(3)], axis=1)
+    seen = path + camera_noise * np.asarray(jax.random.normal(k_cam, path.shape))
+    one = lambda a: jnp.asarray(a)[None]  # noqa: E731
+    return Demonstrations(one(seen), one(np.gradient(path, dt, axis=0)), one(stiff), one(load[:, None]),
+                          jnp.ones((1, n), bool), jnp.asarray([[0, n - 1]], jnp.int32), one(stiff_true), float(dt))

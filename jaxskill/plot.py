@@ -111,3 +111,46 @@ def hsmm_states(t, reference, outputs: dict, h, *, demos: dict | None = None, pa
     if path:
         save(fig, path)
     return fig
+
+
+def admittance_tracking(t, reference, runs: dict, *, demo=None, axes_idx=(0, 2), axis_names=("X", "Z"),
+                        path=None):
+    """Seed 000 Fig. 10-11 analog: for each run (name -> dict with ``pos``, ``stiffness``, ``error``,
+    ``force`` arrays over ``t``) the tool trajectory against the ``reference`` ``(T, 3)`` per axis, the
+    admittance stiffness, the tracking error and the interaction force. ``demo`` optionally adds the
+    demonstration ``(t_demo, position (T', 3), stiffness (T', 3))``."""
+    plt = pyplot()
+    t = np.asarray(t)
+    n_ax = len(axes_idx)
+    fig, axes = plt.subplots(3, n_ax, figsize=(5.5 * n_ax, 8), sharex=True, squeeze=False)
+    for j, (i, name) in enumerate(zip(axes_idx, axis_names)):
+        ax = axes[0, j]
+        if demo is not None:
+            ax.plot(demo[0], np.asarray(demo[1])[:, i], color="0.6", lw=1, label="demonstration (camera)")
+        ax.plot(t, np.asarray(reference)[:, i], "k--", lw=1.5, label="DMP reference")
+        ax2 = axes[1, j]
+        if demo is not None:
+            ax2.plot(demo[0], np.asarray(demo[2])[:, i], color="0.6", lw=1, label="demonstration (sEMG)")
+        for c, (label, run) in enumerate(runs.items()):
+            ax.plot(t, np.asarray(run["pos"])[:, i], color=f"C{c}", label=label)
+            ax2.plot(t, np.asarray(run["stiffness"])[:, i], color=f"C{c}", label=label)
+        ax.set_ylabel(f"{name} position (m)")
+        ax2.set_ylabel(f"{name} stiffness (N/m)")
+        for a in (ax, ax2):
+            a.grid(alpha=0.3)
+    for c, (label, run) in enumerate(runs.items()):
+        axes[2, 0].plot(t, 1e3 * np.asarray(run["error"]), color=f"C{c}", label=label)
+        if n_ax > 1:
+            axes[2, 1].plot(t, np.linalg.norm(np.asarray(run["force"]), axis=-1), color=f"C{c}", label=label)
+    axes[2, 0].set_ylabel("tracking error (mm)")
+    if n_ax > 1:
+        axes[2, 1].set_ylabel("band force (N)")
+    for a in axes[2]:
+        a.set_xlabel("time (s)")
+        a.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    axes[1, 0].legend(fontsize=7)
+    fig.tight_layout()
+    if path:
+        save(fig, path)
+    return fig

@@ -191,3 +191,16 @@ def rollout(arm: engine.Arm, model: mjx.Model, d0: mjx.Data, path, stiffness, *,
     margin = clearance_margin(obs.pos, geometry, pole_top)
     return BandRollout(pos=obs.pos, cmd=cmd, ref=path, force=force, stiffness=stiffness,
                        error=jnp.linalg.norm(obs.pos - path, axis=-1), margin=margin, success=margin > 0)
+
+
+def demonstration(key, geometry: BandGeometry = BandGeometry(), *, dt: float = 0.01, pounds: float = 10.0,
+                  arm=None):
+    """Seed 000's demonstration: the synthetic human carries the band along :func:`reference_path`,
+    relaxed until the band is taut and stiffening with its tension (:func:`jaxskill.demos.loaded_demonstration`).
+    The hand path is in the robot's frame (the camera-to-robot calibration is taken as known)."""
+    from ..demos import loaded_demonstration
+
+    path = reference_path(geometry, dt)
+    length = jnp.linalg.norm(path - jnp.asarray(geometry.anchor), axis=1)
+    tension = band_stiffness(pounds, geometry) * jnp.maximum(length - geometry.rest_length, 0.0)
+    return loaded_demonstration(key, path, tension, dt, arm=arm)
