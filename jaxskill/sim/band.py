@@ -27,7 +27,7 @@ from jaxtyping import Array, Float
 from mujoco import mjx
 
 from .. import control
-from .._checks import as_float_array, check_finite
+from .._checks import as_float_array, check_finite, is_concrete
 from . import arms, engine, servo
 
 LBF = 4.4482216  # N per pound-force
@@ -170,6 +170,8 @@ def rollout(arm: engine.Arm, model: mjx.Model, d0: mjx.Data, path, stiffness, *,
     if stiffness.shape != (n, 3):
         raise ValueError(f"stiffness must have shape (3,) or ({n}, 3) to match path, got {stiffness.shape}.")
     stiffness = check_finite("stiffness", stiffness)
+    if is_concrete(stiffness) and bool(jnp.any(stiffness < 0)):
+        raise ValueError(f"stiffness must be >= 0 N/m everywhere, got a minimum of {float(jnp.min(stiffness))}.")
     gains = servo.UR5_GAINS if gains is None else gains
     dt = float(arm.native.opt.timestep)
     vel = jnp.gradient(path, dt, axis=0)

@@ -185,8 +185,10 @@ def simulate(arm: Arm, model: mjx.Model, d: mjx.Data, policy: Policy, carry, inp
     """
     def body(state, inp):
         d, c = state
-        d, c, obs, out = controlled_step(arm, model, d, policy, c, inp)
-        return (d, c), (obs, out)
+        new, c, obs, out = controlled_step(arm, model, d, policy, c, inp)
+        # MJX recomputes some integer tendon fields as int64 under x64; keep the carry's types fixed.
+        new = jax.tree.map(lambda a, b: a.astype(b.dtype), new, d)
+        return (new, c), (obs, out)
 
     (d, carry), (obs, out) = jax.lax.scan(body, (d, carry), inputs, length=n_steps)
     return d, obs, out
@@ -214,20 +216,39 @@ def forward_kinematics(arm: Arm, q, model: mjx.Model | None = None):
 
 
 def inverse_kinematics(arm: Arm, pos, rot=None, q0=None, *, n_iter: int = 60, tol: float = 1e-4,
-                       model: mjx.Model | None = None) -> control.IKResult:
+                       damping: float = 1e-4, model: mjx.Model | None = None) -> control.IKResult:
     """Joint angles that put the ``ee`` site at ``pos (3,)`` with orientation ``rot (3, 3)`` (default:
-    the home orientation), by damped least squares from ``q0`` (default: home). An unreachable target
-    comes back with ``converged = False`` (check it)."""
-    q0 = jnp.asarray(arm.home[: arm.n_arm]) if q0 is None else jnp.asarray(q0)
+    the home orientation), by damped least squares from ``q0`` (default: home): ``n_iter`` steps
+    ``q += J^T (J J^T + damping I)^-1 e`` with MJX's analytic site Jacobian (cheaper to compile than
+    differentiating the kinematics). An unreachable target comes back with ``converged = False`` and
+    the remaining pose error (m and rad together) in ``error``; check it."""
+    model = arm.model if model is None else model
+    n = arm.n_arm
+    q0 = jnp.asarray(arm.home[:n]) if q0 is None else jnp.asarray(q0)
+    if q0.shape != (n,):
+        raise ValueError(f"q0 must have shape ({n},), got {q0.shape}.")
+    pos = jnp.asarray(pos, q0.dtype)
+    if pos.shape != (3,):
+        raise ValueError(f"pos must have shape (3,), got {pos.shape}.")
     if rot is None:
-        rot = forward_kinematics(arm, jnp.asarray(arm.home[: arm.n_arm]), model)[1]
+        rot = forward_kinematics(arm, jnp.asarray(arm.home[:n], q0.dtype), model)[1]
+    d0 = mjx.make_data(arm.native)
+    qpos0 = jnp.asarray(arm.home, d0.qpos.dtype)
 
-    def task(q):
-        p, r = forward_kinematics(arm, q, model)
-        return jnp.concatenate([p, control.orientation_error(r, rot)])
+    def residual(q):
+        d = d0.replace(qpos=qpos0.at[:n].set(q.astype(qpos0.dtype)))
+        d = mjx.com_pos(model, mjx.kinematics(model, d))
+        r = d.site_xmat[arm.ee_site].reshape(3, 3)
+        e = jnp.concatenate([pos - d.site_xpos[arm.ee_site], -control.orientation_error(r, rot)])
+        return e.astype(q.dtype), site_jacobian(arm, model, d, arm.ee_site)[:, :n].astype(q.dtype)
 
-    target = jnp.concatenate([jnp.asarray(pos, q0.dtype), jnp.zeros(3, q0.dtype)])
-    return control.ik_dls(task, q0, target, n_iter=n_iter, damping=1e-4, tol=tol)
+    def step(_, q):
+        e, jac = residual(q)
+        return q + control.damped_pinv(jac, damping) @ e
+
+    q = jax.lax.fori_loop(0, n_iter, step, q0)
+    err = jnp.linalg.norm(residual(q)[0])
+    return control.IKResult(q=q, error=err, converged=err <= tol)
 
 
 def ik_path(arm: Arm, path, rot=None, *, every: int = 5, model: mjx.Model | None = None):
