@@ -26,10 +26,13 @@ test-slow: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/identify.py
 	$(PY) benchmarks/representations.py
+	$(PY) benchmarks/sim.py
 
 experiments: $(STAMP)
 	$(PY) experiments/identification.py --out runs/identification
 	$(PY) experiments/wrist_tooling.py --out runs/wrist_tooling
+	$(PY) experiments/elastic_band.py --out runs/elastic_band
+	$(PY) experiments/hsmm_pushing.py --out runs/hsmm_pushing
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check jaxskill tests experiments benchmarks

@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from conftest import load_experiment as _load
 
 
@@ -24,3 +26,25 @@ def test_wrist_tooling(tmp_path):
     emg = [res["human"][f]["emg"] for f in (3, 5, 7, 9)]
     k = [res["human"][f]["ours"] for f in (3, 5, 7, 9)]
     assert all(x < y for x, y in zip(emg, emg[1:])) and all(x < y for x, y in zip(k, k[1:]))
+
+
+@pytest.mark.slow
+def test_elastic_band_quick(tmp_path):
+    res = _load("elastic_band").main(["--quick", "--out", str(tmp_path)])
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved == json.loads(json.dumps(res))
+    rates = {name: r["success_rate"] for name, r in saved["tasks"].items()}
+    assert rates == {"reproduction": 1.0, "subtask 1": 0.0, "subtask 2": 1.0}
+    for fig in ("fig10_reproduction.png", "fig11_generalization.png"):
+        assert (tmp_path / fig).stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_hsmm_pushing_quick(tmp_path):
+    res = _load("hsmm_pushing").main(["--quick", "--out", str(tmp_path)])
+    c = json.loads((tmp_path / "results.json").read_text())["conditions"]
+    assert c == json.loads(json.dumps(res["conditions"]))
+    assert c["condition 1"]["success_rate"] == 1.0 and c["condition 2"]["success_rate"] == 0.0
+    assert c["condition 3"]["success_rate"] == 1.0
+    assert c["condition 3"]["force_std_in_contact_N"] > c["condition 1"]["force_std_in_contact_N"]
+    assert (tmp_path / "fig8_conditions.png").stat().st_size > 10_000

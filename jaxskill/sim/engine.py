@@ -10,7 +10,9 @@ semi-implicit Euler update run. Native MuJoCo does exactly the same with ``mj_st
 
 from __future__ import annotations
 
+import os
 import pathlib
+import warnings
 from typing import Callable
 
 import equinox as eqx
@@ -21,10 +23,24 @@ import numpy as np
 from jaxtyping import Array, Float
 from mujoco import mjx
 
-from .. import control
+from .. import _platform, control
 from . import arms
 
 REQUIRED_SITES = ("ee", "ft")
+_warned_cpu_flag = False
+
+
+def _warn_slow_cpu() -> None:
+    """Warn once when MJX will run on XLA:CPU without the fast flag (DESIGN.md: ~100x slower)."""
+    global _warned_cpu_flag
+    if _warned_cpu_flag or jax.default_backend() != "cpu" or not _platform.fast_cpu_flag_supported():
+        return
+    if _platform.FAST_CPU_FLAG not in os.environ.get("XLA_FLAGS", ""):
+        _warned_cpu_flag = True
+        warnings.warn("MJX is running on the CPU without XLA_FLAGS=" + _platform.FAST_CPU_FLAG + "; deep "
+                      "kinematic chains then compile and step ~100x slower. Call "
+                      "jaxskill._platform.use_fast_cpu_flags() before importing jax (or export the flag).",
+                      RuntimeWarning, stacklevel=3)
 
 
 class Arm(eqx.Module):
@@ -55,6 +71,7 @@ def load(source: str = "ur5", *, n_arm: int | None = None, home=None) -> Arm:
     Raises:
         ValueError: the file is missing, the XML does not compile, or the ``ee`` / ``ft`` sites are absent.
     """
+    _warn_slow_cpu()
     if source in arms.ARMS:
         native = mujoco.MjModel.from_xml_path(str(arms.xml_path(source)))
     elif source.lstrip().startswith("<"):
