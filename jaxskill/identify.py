@@ -44,6 +44,8 @@ __all__ = [
     "JointImpedanceFit",
     "fit_joint_impedance",
     "PROTOCOLS",
+    "CoupledImpedance",
+    "identify_coupled",
 ]
 
 _MODELS = {"mbk": ("M", "B", "K"), "bk": ("B", "K"), "k": ("K",)}
@@ -331,7 +333,8 @@ PROTOCOLS = {
 }
 
 
-def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0.0, **overrides) -> Windows:
+def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0.0, project: bool = True,
+                         **overrides) -> Windows:
     """Cut a recording into baseline-corrected, axis-projected windows (seed 000 / seed 003).
 
     Steps: optional resampling to the protocol rate; zero-phase low-pass of force and position with the
@@ -344,6 +347,8 @@ def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0
         rec: a :class:`jaxskill.io.Recording` with events (``event_time``, ``event_axis``, ``event_sign``).
         protocol: ``"sin2"`` or ``"pulses"`` (default: ``rec.protocol``).
         discard: windows whose onset is before this time (s) are marked invalid (seed 000 drops 5 s).
+        project: False keeps all three axes: the window arrays are then ``(n, L, 3)`` (for
+            :func:`identify_coupled`).
         **overrides: any of ``rate``, ``guard``, ``window``, ``baseline``, ``lowpass``, ``savgol``.
     """
     protocol = protocol or rec.protocol
@@ -387,6 +392,8 @@ def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0
         win, inside = extract_windows(x, onset, start, length)
         base, base_in = extract_windows(x, onset, -nb, nb)
         win = win - jnp.mean(base, axis=1, keepdims=True)
+        if not project:
+            return win, inside & base_in
         return jnp.einsum("nld,nd->nl", win, direction), inside & base_in
 
     f_w, ok = cut(force)
@@ -442,6 +449,40 @@ def identify(rec, *, protocol: str | None = None, model: str = "mbk", discard: f
 
 
 # --------------------------------------------------------------------------- sEMG -> stiffness
+
+
+class CoupledImpedance(eqx.Module):
+    """Full endpoint impedance ``M, B, K`` ``(3, 3)`` (kg, N·s/m, N/m) from all windows together, the
+    fit's ``r2`` ``(3,)`` per force axis and the number of windows used."""
+
+    M: Float[Array, "3 3"]
+    B: Float[Array, "3 3"]
+    K: Float[Array, "3 3"]
+    r2: Float[Array, " 3"]
+    n_windows: Int[Array, ""]
+
+
+def identify_coupled(rec, *, protocol: str | None = None, discard: float = 0.0, **window_options) -> CoupledImpedance:
+    """The coupled model ``f = M a + B v + K x`` with full 3x3 matrices, fitted by least squares over the
+    samples of every valid window at once (all perturbation directions excite all axes).
+
+    Seed 000 (section 2.2) decouples the axes because a coupled fit needs more data; pooling the
+    windows of a whole trial provides it. Use it when the robot lets the hand move off the perturbed
+    axis (force pulses through a compliant controller), where per-axis fits mix in the coupling.
+    """
+    win = perturbation_windows(rec, protocol=protocol, discard=discard, project=False, **window_options)
+    w = win.valid.astype(win.force.dtype)[:, None]  # (n, 1) zero weight on invalid windows
+    reg = jnp.concatenate([win.acc, win.vel, win.disp], axis=-1).reshape(-1, 9)  # (n L, 9)
+    y = win.force.reshape(-1, 3)
+    wt = jnp.broadcast_to(w, win.force.shape[:2]).reshape(-1, 1)
+    scale = jnp.sqrt(jnp.sum(wt * reg**2, axis=0)) + 1e-30  # column scaling for conditioning
+    theta, *_ = jnp.linalg.lstsq(wt * reg / scale, wt * y)
+    theta = theta / scale[:, None]  # (9, 3): rows a, v, x; columns force axes
+    resid = wt * (y - reg @ theta)
+    y0 = wt * (y - jnp.sum(wt * y, 0) / jnp.maximum(jnp.sum(wt), 1.0))
+    r2 = 1.0 - jnp.sum(resid**2, 0) / jnp.sum(y0**2, 0)
+    mat = lambda k: theta[3 * k: 3 * k + 3].T  # noqa: E731  (force axis i, motion axis j)
+    return CoupledImpedance(M=mat(0), B=mat(1), K=mat(2), r2=r2, n_windows=jnp.sum(win.valid))
 
 
 class EmgStiffnessMap(eqx.Module):

@@ -125,6 +125,23 @@ def test_pulse_protocol_measures_directional_stiffness():
     assert np.all(np.asarray(res.K) < 0.9 * np.diag(np.asarray(rec.truth_K)))
 
 
+def test_identify_coupled_recovers_full_matrices():
+    """All pulse windows pooled: the full 3x3 K and B of a quiet subject, off-diagonal terms included."""
+    from conftest import quiet_subject
+
+    arm = quiet_subject()
+    q = jnp.asarray(H.POSTURE_ZHANG2025)
+    sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), 120.0)
+    rec = jax.jit(lambda k: H.simulate_perturbation_trial(k, arm, q, 0.3, sched))(jax.random.PRNGKey(1))
+    full = I.identify_coupled(rec, rate=None, lowpass=None, savgol=0.015)
+    k_true, b_true = np.asarray(rec.truth_K), np.asarray(rec.truth_B)
+    assert int(full.n_windows) >= 20 and np.all(np.asarray(full.r2) > 0.95)
+    np.testing.assert_allclose(np.diag(np.asarray(full.K)), np.diag(k_true), rtol=0.04)
+    np.testing.assert_allclose(np.diag(np.asarray(full.B)), np.diag(b_true), rtol=0.02)
+    np.testing.assert_allclose(full.K[0, 1], k_true[0, 1], rtol=0.05)
+    np.testing.assert_allclose(full.K, full.K.T, atol=0.05 * k_true.max())  # stiffness comes out symmetric
+
+
 def test_sin2_protocol_recovers_ground_truth_small_population():
     """Reduced-size version of the must-reach check (100 subjects: benchmarks/identify_accuracy.py)."""
     n = 4

@@ -253,16 +253,23 @@ def test_rig_position_protocol_identifies_the_coupled_human(subject):
     np.testing.assert_allclose(res.B, b_true, rtol=0.10)
 
 
-def test_rig_force_protocol_lies_between_directional_and_diagonal(subject):
-    """8 N pulses through the iiwa's near-zero Cartesian impedance: the arm's own inertia partly holds
-    the off-axes, so the per-axis K lands between 1 / (K^-1)_ii (free off-axes) and K_ii (held)."""
+def test_rig_force_protocol_identifies_the_coupled_human(subject):
+    """8 N pulses through the iiwa's near-zero Cartesian impedance. The hand moves off the pushed axis,
+    so the per-axis K lands between 1 / (K^-1)_ii (free off-axes) and K_ii (the arm's inertia partly
+    holds them); the coupled fit over all windows recovers the 3x3 K within 5 % and B within 12 %
+    (measured: K +3.6 / +1.4 / -2.1 %, B +9.8 / +3.2 / +6.6 %)."""
     arm, q = subject
-    sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), 40.0)
+    sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), 60.0)
     rec = rig.simulate_trial(jax.random.PRNGKey(1), arm, q, 0.3, sched)
-    res = identify.identify(rec, rate=None, lowpass=None, savgol=0.015)
+    light = dict(rate=None, lowpass=None, savgol=0.015)
+    res = identify.identify(rec, **light)
     _, _, k_dir = rig.expected_impedance(rec)
     k_diag = np.diag(np.asarray(rec.truth_K))
     assert np.all(np.asarray(res.count) >= 2)
     assert np.all(np.asarray(res.K) > 0.97 * np.asarray(k_dir)) and np.all(np.asarray(res.K) < 1.03 * k_diag)
+    full = identify.identify_coupled(rec, **light)
+    np.testing.assert_allclose(np.diag(np.asarray(full.K)), k_diag, rtol=0.05)
+    np.testing.assert_allclose(np.diag(np.asarray(full.B)), np.diag(np.asarray(rec.truth_B)), rtol=0.12)
+    np.testing.assert_allclose(full.K[0, 1], rec.truth_K[0, 1], rtol=0.05)  # the largest coupling term
     with pytest.raises(ValueError, match="schedule.fs"):
         rig.simulate_trial(jax.random.PRNGKey(1), arm, q, 0.3, perturb.sin2_schedule(jax.random.PRNGKey(0), 2.0, 500.0))

@@ -40,7 +40,7 @@ class RigParams(eqx.Module):
     damping N·m·s/rad, null-space posture gains) and the sensor noise."""
 
     grip_stiffness: float = eqx.field(static=True, default=1.0e5)
-    grip_damping: float = eqx.field(static=True, default=150.0)
+    grip_damping: float = eqx.field(static=True, default=500.0)
     impedance_stiffness: float = eqx.field(static=True, default=10.0)
     damping_ratio: float = eqx.field(static=True, default=0.9)
     apparent_mass: float = eqx.field(static=True, default=3.0)
