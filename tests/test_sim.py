@@ -273,3 +273,19 @@ def test_rig_force_protocol_identifies_the_coupled_human(subject):
     np.testing.assert_allclose(full.K[0, 1], rec.truth_K[0, 1], rtol=0.05)  # the largest coupling term
     with pytest.raises(ValueError, match="schedule.fs"):
         rig.simulate_trial(jax.random.PRNGKey(1), arm, q, 0.3, perturb.sin2_schedule(jax.random.PRNGKey(0), 2.0, 500.0))
+
+
+def test_batched_model_fields_vmap_like_per_item_models(band_skill):
+    """Model fields batched with in_axes (mujoco_playground style) = one model per variation."""
+    g, _, path, arm, d0 = band_skill
+    short = path[:400]
+    ks = band.band_stiffness(jnp.array([10.0, 20.0]), g)
+    batched, axes = engine.batched_model(arm.model, tendon_stiffness=ks[:, None])
+    run = lambda m: band.rollout(arm, m, d0, short, jnp.array([900.0, 400.0, 700.0]), geometry=g).force  # noqa: E731
+    via_axes = jax.jit(jax.vmap(run, in_axes=(axes,)))(batched)
+    per_item = jnp.stack([jax.jit(run)(band.with_band(arm.model, k)) for k in ks])
+    np.testing.assert_allclose(via_axes, per_item, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="tendon_stiffness must have shape"):
+        engine.batched_model(arm.model, tendon_stiffness=ks)
+    with pytest.raises(ValueError, match="no field"):
+        engine.batched_model(arm.model, stiffness_of_band=ks[:, None])

@@ -289,3 +289,29 @@ def ik_path(arm: Arm, path, rot=None, *, every: int = 5, model: mjx.Model | None
     t = jnp.arange(path.shape[0], dtype=qs.dtype)
     q = jax.vmap(lambda col: jnp.interp(t, jnp.asarray(idx, qs.dtype), col), in_axes=1, out_axes=1)(qs)
     return q, jnp.all(ok)
+
+
+def batched_model(model: mjx.Model, **fields):
+    """A model with some fields batched, and the ``in_axes`` pytree that vmaps over exactly those.
+
+    ``fields`` maps MJX model field names to arrays with a leading batch axis (e.g.
+    ``tendon_stiffness=(B, ntendon)``, ``body_mass=(B, nbody)``), as mujoco_playground's domain
+    randomization does. Use as ``jax.vmap(f, in_axes=(axes, ...))(batched, ...)``.
+    """
+    if not fields:
+        raise ValueError("batched_model needs at least one field to batch.")
+    sizes = set()
+    for name, value in fields.items():
+        if not hasattr(model, name):
+            raise ValueError(f"model has no field {name!r}.")
+        ref = jnp.shape(getattr(model, name))
+        value = jnp.asarray(value)
+        if value.shape[1:] != ref:
+            raise ValueError(f"{name} must have shape (B,) + {ref}, got {value.shape}.")
+        sizes.add(value.shape[0])
+    if len(sizes) != 1:
+        raise ValueError(f"all batched fields need the same batch size, got {sorted(sizes)}.")
+    axes = jax.tree.map(lambda _: None, model)
+    axes = axes.tree_replace({name: 0 for name in fields})
+    batched = model.tree_replace({name: jnp.asarray(v, getattr(model, name).dtype) for name, v in fields.items()})
+    return batched, axes
