@@ -13,15 +13,19 @@ same open-loop torques (the gravity torque at home plus small sinusoids), for ``
   observation with the ee Jacobian and bias force, a joint PD + bias-compensation policy, actuation,
   acceleration, Euler), compared with the same native open-loop figure (the PD law is a few flops in C).
 
-Steps/s = B * steps / median wall time of the repeats; compile time (first call) is reported apart.
-``max |dq|`` is the largest qpos difference from native after the last step (float32 against float64).
+Steps/s = B * steps / median wall time of the repeats; compile time (first call less the median) is
+reported apart. All contenders of one batch are compiled first, then timed in interleaved rounds, and
+the ratio MJX / native is the median of the per-round ratios, so load from other processes on the
+machine cancels as far as it can (the load average at start and end is printed). ``max |dq|`` is the
+largest qpos difference from native after the last step (float32 against float64).
 
 ``--variants`` measures model options and step variants at one batch (``--variant-batch``): the MJX
 steps/s, the native steps/s of the model with the same option, and whether qpos after 100 steps still
 matches native (with the same option) within 1e-5 rad.
 
-    PYTHONPATH=. python benchmarks/sim.py [--batches 1,64,1024] [--steps 500] [--repeats 3] [--json F]
-    PYTHONPATH=. python benchmarks/sim.py --variants [--variant-batch 1024] [--variant-steps 200]
+    PYTHONPATH=. python benchmarks/sim.py [--batches 1,64,1024] [--steps 500] [--repeats 5] [--json F]
+    PYTHONPATH=. python benchmarks/sim.py --variants-only [--variant-batch 1024] [--variant-steps 200]
+    PYTHONPATH=. python benchmarks/sim.py --variants        # both tables
 """
 
 from __future__ import annotations
@@ -64,7 +68,7 @@ def race(calls, repeats):
     """Time each of ``calls`` (name -> zero-argument function); the repeats are interleaved (one call
     of each in turn), so that every contender sees the same machine load.
 
-    Returns name -> (compile s (first call less the median), median s, last output as numpy).
+    Returns name -> (compile s (first call less the median), per-round seconds, last output as numpy).
     """
     import jax
     import numpy as np
@@ -79,11 +83,16 @@ def race(calls, repeats):
             t0 = time.perf_counter()
             outs[name] = jax.block_until_ready(fn())
             times[name].append(time.perf_counter() - t0)
-    result = {}
-    for name in calls:
-        med = statistics.median(times[name])
-        result[name] = (max(first[name] - med, 0.0), med, np.asarray(outs[name]))
-    return result
+    return {name: (max(first[name] - statistics.median(times[name]), 0.0), times[name], np.asarray(outs[name]))
+            for name in calls}
+
+
+def figures(work, t_mjx, t_native):
+    """(MJX steps/s, native steps/s, ratio) from per-round times: medians of the rounds, and the ratio as
+    the median of the per-round ratios (each round's two timings are seconds apart, so a load change on
+    the machine cancels)."""
+    ratio = statistics.median(tn / tm for tm, tn in zip(t_mjx, t_native))
+    return work / statistics.median(t_mjx), work / statistics.median(t_native), ratio
 
 
 # --------------------------------------------------------------------------------------------------
@@ -224,7 +233,7 @@ def lean_integrate(m, d):
         diag = m.M_rowadr + m.M_rownnz - 1
         d = d.tree_replace({"_impl.M": d._impl.M.at[diag].add(m.opt.timestep * m.dof_damping)})
     elif damp:
-        d = d.tree_replace({"_impl.M": d._impl.M + jax_numpy().diag(m.opt.timestep * m.dof_damping)})
+        d = d.tree_replace({"_impl.M": d._impl.M + _jnp().diag(m.opt.timestep * m.dof_damping)})
     d = smooth.factor_m(m, d)
     qacc = smooth.solve_m(m, d, qfrc)
     d = d.replace(qfrc_smooth=qfrc, qacc_smooth=qacc, qacc=qacc)
@@ -234,7 +243,7 @@ def lean_integrate(m, d):
                      qacc_warmstart=qacc)
 
 
-def jax_numpy():
+def _jnp():
     import jax.numpy as jnp
 
     return jnp
@@ -259,7 +268,7 @@ def physics_fn(model, step, unroll=1):
 
 def pd_policy(home, kp, kd):
     """Joint PD towards ``home + input`` plus bias compensation (gravity, Coriolis), no external force."""
-    jnp = jax_numpy()
+    jnp = _jnp()
 
     def policy(obs, d, carry, offset):
         tau = kp * (home + offset - obs.q) - kd * obs.qdot + obs.bias
@@ -279,7 +288,7 @@ def controlled_fn(arm, model, kp, kd, lean=False):
 
     from jaxskill.sim import engine
 
-    jnp = jax_numpy()
+    jnp = _jnp()
     n = arm.n_arm
     policy = pd_policy(jnp.asarray(arm.home[:n]), jnp.asarray(kp), jnp.asarray(kd))
 
@@ -427,8 +436,8 @@ def run_variants(arm, args, devices, out):
     res = race(calls, args.repeats)
     for nat in natives.values():
         nat.close()
-    base = {"mjx": B * T / res["shipped"][1]}
-    base["controlled"] = B * T / res["controlled"][1] if "controlled" in res else None
+    base = {"mjx": res["shipped"][1]}
+    base["controlled"] = res["controlled"][1] if "controlled" in res else None
     rows = []
     print(f"MJX against native MuJoCo (open loop) with the same option; match: max |qpos - native| after "
           f"{MATCH_STEPS} steps <= {MATCH_TOL:g} rad (controlled: against engine.native_step, arm 0, every "
@@ -446,12 +455,13 @@ def run_variants(arm, args, devices, out):
         else:
             err = check_controlled(arms[key], PD_KP, PD_KD, MATCH_STEPS + 1, q_mjx[0], qpos0[0], offsets[0])
             ref = base["controlled"] or base["mjx"]
-        sps, nsps = B * T / t_mjx, B * T / t_nat
+        sps, nsps, ratio = figures(B * T, t_mjx, t_nat)
+        speedup = figures(1.0, t_mjx, ref)[2]  # per-round, like the ratio
         row = {"variant": name, "change": what, "option": key, "step": step, "mjx_steps_per_s": sps,
-               "speedup_vs_shipped": sps / ref, "native_steps_per_s": nsps, "ratio": sps / nsps,
-               "compile_s": compile_s, "max_abs_dq_100": err, "match": err <= MATCH_TOL}
+               "speedup_vs_shipped": speedup, "native_steps_per_s": nsps, "ratio": ratio,
+               "compile_s": compile_s, "max_abs_dq_100": err, "match": err <= MATCH_TOL, "mjx_round_s": t_mjx}
         rows.append(row)
-        print(f"| {name} | {what} | {sps:.3g} | {sps / ref:.2f}x | {nsps:.3g} | {sps / nsps:.2f} | "
+        print(f"| {name} | {what} | {sps:.3g} | {speedup:.2f}x | {nsps:.3g} | {ratio:.2f} | "
               f"{compile_s:.1f} | {err:.1e} | {'yes' if row['match'] else 'NO'} |", flush=True)
     out["variants"] = rows
 
@@ -547,10 +557,10 @@ def main(argv=None):
                 calls["controlled", label] = mjx_call(controlled, (qpos0, offsets), devs)
         res = race(calls, args.repeats)
         _, t_nat, q_nat = res.pop("native")
-        nat = B * T / t_nat
         for (kind, label), (c, t, q) in res.items():
-            row = {"kind": kind, "mjx": label, "batch": B, "mjx_steps_per_s": B * T / t,
-                   "native_steps_per_s": nat, "ratio": B * T / t / nat, "compile_s": c}
+            sps, nat, ratio = figures(B * T, t, t_nat)
+            row = {"kind": kind, "mjx": label, "batch": B, "mjx_steps_per_s": sps, "native_steps_per_s": nat,
+                   "ratio": ratio, "compile_s": c, "mjx_round_s": t, "native_round_s": t_nat}
             if kind == "physics":
                 row["max_abs_dq"] = float(np.max(np.abs(q[:, -1] - q_nat[:, -1])))
                 note = f"max|dq| vs native {row['max_abs_dq']:.1e}"
@@ -560,13 +570,13 @@ def main(argv=None):
             else:
                 note = ""
             rows.append(row)
-            print(f"{kind:10s} B={B:5d} {label:11s} MJX {row['mjx_steps_per_s']:10.4g} steps/s  native "
-                  f"{nat:10.4g}  ratio {row['ratio']:5.2f}  compile {c:5.1f} s  {note}", flush=True)
+            print(f"{kind:10s} B={B:5d} {label:11s} MJX {sps:10.4g} steps/s  native {nat:10.4g}  ratio "
+                  f"{ratio:5.2f}  compile {c:5.1f} s  {note}", flush=True)
     native.close()
     out["rows"] = rows
 
-    print(f"\nUR5, {T} steps of 2 ms; steps/s = B x {T} / median wall time; ratio = MJX / native "
-          "(native: open-loop rollout, all cores)")
+    print(f"\nUR5, {T} steps of 2 ms; steps/s = B x {T} / median wall time; ratio = MJX / native, median of "
+          "the per-round ratios (native: open-loop rollout, all cores)")
     print("| step | batch | MJX | MJX steps/s | native steps/s | ratio | compile s |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
@@ -579,6 +589,8 @@ def main(argv=None):
 
 
 def _write(path, out):
+    out["load_average_at_end"] = os.getloadavg()
+    print("load average at end " + " ".join(f"{x:.2f}" for x in out["load_average_at_end"]))
     if path:
         with open(path, "w") as fh:
             json.dump(out, fh, indent=2)
