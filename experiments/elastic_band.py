@@ -21,7 +21,7 @@ from pathlib import Path
 
 from jaxskill._platform import use_fast_cpu_flags
 
-use_fast_cpu_flags()
+use_fast_cpu_flags(host_devices=-1)  # one XLA:CPU device per core: batches are sharded
 
 import jax  # noqa: E402
 import jax.numpy as jnp
@@ -58,7 +58,7 @@ def skill(key, geometry, dt_demo=0.01):
 
 def run(args):
     from jaxskill import dmp
-    from jaxskill.sim import band
+    from jaxskill.sim import band, engine
 
     geometry = band.BandGeometry()
     key = jax.random.PRNGKey(args.seed)
@@ -79,7 +79,7 @@ def run(args):
         m = band.with_band(arm.model, band.band_stiffness(pounds, geometry) * bs)
         return band.rollout(arm, m, d0, path, xs[:, 3:], geometry=geometry, pole_top=pole_top)
 
-    batched = jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0, 0)))
+    batched = engine.sharded_vmap(one, (None, None, 0, 0, 0))  # the batch split over the cores
     nominal = jax.jit(one)
     results, runs = {}, {}
     for name, (pounds, gain) in TASKS.items():

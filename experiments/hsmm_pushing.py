@@ -24,7 +24,7 @@ from pathlib import Path
 
 from jaxskill._platform import use_fast_cpu_flags
 
-use_fast_cpu_flags()
+use_fast_cpu_flags(host_devices=-1)  # one XLA:CPU device per core: batches are sharded
 
 import jax  # noqa: E402
 import jax.numpy as jnp
@@ -83,7 +83,7 @@ def run(args):
     def one(k, use_force, scene):
         return pushing.rollout(arm, arm.model, path_s, k, f_s, scene=scene, use_force=use_force, q_ref=q_ref)
 
-    batched = jax.jit(jax.vmap(one, in_axes=(None, None, 0)))
+    batched = engine.sharded_vmap(one, (None, None, 0))  # the batch split over the cores
     results, traces = {}, {}
     for name, (k, use_force) in conditions.items():
         r = batched(k, use_force, scenes)

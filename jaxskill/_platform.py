@@ -26,9 +26,21 @@ def fast_cpu_flag_supported() -> bool:
     return version.startswith(_FLAG_VERSIONS)
 
 
-def use_fast_cpu_flags() -> None:
+def use_fast_cpu_flags(host_devices: int | None = None) -> None:
     """Append the fast CPU flag to ``XLA_FLAGS`` (keeping the user's own flags) if it is not there
-    and the installed jaxlib supports it."""
+    and the installed jaxlib supports it.
+
+    ``host_devices``: also declare this many XLA:CPU devices (``--xla_force_host_platform_device_count``)
+    unless the user set a count, so batched MJX rollouts can be sharded over the cores
+    (:func:`jaxskill.sim.engine.sharded_vmap`); ``-1`` = one per usable core. Only the CPU platform is
+    affected.
+    """
     current = os.environ.get("XLA_FLAGS", "")
     if "xla_cpu_use_fusion_emitters" not in current and fast_cpu_flag_supported():
-        os.environ["XLA_FLAGS"] = f"{current} {FAST_CPU_FLAG}".strip()
+        current = f"{current} {FAST_CPU_FLAG}".strip()
+    if host_devices is not None and "xla_force_host_platform_device_count" not in current:
+        n = len(os.sched_getaffinity(0)) if host_devices == -1 and hasattr(os, "sched_getaffinity") else (
+            os.cpu_count() or 1 if host_devices == -1 else int(host_devices))
+        if n > 1:
+            current = f"{current} --xla_force_host_platform_device_count={n}".strip()
+    os.environ["XLA_FLAGS"] = current
