@@ -289,3 +289,29 @@ def test_batched_model_fields_vmap_like_per_item_models(band_skill):
         engine.batched_model(arm.model, tendon_stiffness=ks)
     with pytest.raises(ValueError, match="no field"):
         engine.batched_model(arm.model, stiffness_of_band=ks[:, None])
+
+
+def test_sharded_vmap_matches_vmap_on_two_host_devices():
+    """The batch split over two XLA:CPU devices gives vmap's answer; an odd batch falls back."""
+    import os
+    import subprocess
+    import sys
+
+    code = """
+from jaxskill._platform import use_fast_cpu_flags
+use_fast_cpu_flags(host_devices=2)
+import jax, jax.numpy as jnp, numpy as np
+from jaxskill.sim import engine
+assert len(jax.devices()) == 2, jax.devices()
+f = lambda a, x: jnp.sin(x) * a + jnp.cumsum(x)
+xs = jnp.arange(12.0).reshape(4, 3)
+for batch in (xs, xs[:3]):
+    np.testing.assert_allclose(engine.sharded_vmap(f, (None, 0))(2.0, batch), jax.vmap(f, (None, 0))(2.0, batch),
+                               rtol=1e-6)
+print("ok")
+"""
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}  # the child sets its own flags
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
+    with pytest.raises(ValueError, match="0 or None"):
+        engine.sharded_vmap(lambda x: x, (1,))
