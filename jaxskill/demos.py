@@ -17,7 +17,7 @@ from jaxtyping import Array, Bool, Float
 
 from . import human, signals
 
-__all__ = ["Demonstrations", "pushing_demonstrations", "loaded_demonstration", "minimum_jerk"]
+__all__ = ["Demonstrations", "pushing_demonstrations", "loaded_demonstration", "minimum_jerk", "waypoint_path"]
 
 
 class Demonstrations(eqx.Module):
@@ -41,6 +41,22 @@ def minimum_jerk(u):
     """Minimum-jerk profile ``10 u^3 - 15 u^4 + 6 u^5`` on ``u`` in [0, 1]."""
     u = jnp.clip(u, 0.0, 1.0)
     return 10 * u**3 - 15 * u**4 + 6 * u**5
+
+
+def waypoint_path(points, durations, dt: float):
+    """A path through ``points`` ``(S + 1, d)`` with minimum-jerk segments of ``durations`` ``(S,)`` s
+    (rest at every waypoint), sampled every ``dt`` s: ``(T, d)``."""
+    points = np.asarray(points, dtype=float)
+    durations = np.asarray(durations, dtype=float)
+    if points.ndim != 2 or points.shape[0] != durations.shape[0] + 1:
+        raise ValueError(f"points must have shape ({durations.shape[0] + 1}, d) for {durations.shape[0]} "
+                         f"durations, got {points.shape}.")
+    edges = np.concatenate([[0.0], np.cumsum(durations)])
+    t = np.arange(int(round(edges[-1] / dt)) + 1) * dt
+    seg = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(durations) - 1)
+    u = (t - edges[seg]) / durations[seg]
+    s = np.asarray(minimum_jerk(jnp.asarray(u)))[:, None]
+    return jnp.asarray(points[seg] + (points[seg + 1] - points[seg]) * s)
 
 
 # (waypoint (x, y) at the end of the segment [m], nominal duration [s], activation, contact kind);

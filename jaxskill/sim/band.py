@@ -28,6 +28,7 @@ from mujoco import mjx
 
 from .. import control
 from .._checks import as_float_array, check_finite, is_concrete
+from ..demos import loaded_demonstration, waypoint_path
 from . import arms, engine, servo
 
 LBF = 4.4482216  # N per pound-force
@@ -89,17 +90,10 @@ def with_band(model: mjx.Model, stiffness) -> mjx.Model:
 
 def reference_path(geometry: BandGeometry = BandGeometry(), dt: float = 0.002) -> Float[Array, "T 3"]:
     """The demonstrated tool path (minimum jerk between grip point, pole-top waypoint and placement)."""
-    from ..demos import minimum_jerk
-
     g = geometry
     pts = np.array([[g.start[0], g.y, g.start[1]], [g.start[0], g.y, g.start[1]], g.waypoint,
                     [g.place[0], g.y, g.place[1]], [g.place[0], g.y, g.place[1]]])
-    edges = np.concatenate([[0.0], np.cumsum(g.durations)])
-    t = np.arange(int(round(edges[-1] / dt)) + 1) * dt
-    seg = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(g.durations) - 1)
-    u = (t - edges[seg]) / np.asarray(g.durations)[seg]
-    s = np.asarray(minimum_jerk(jnp.asarray(u)))[:, None]
-    return jnp.asarray(pts[seg] + (pts[seg + 1] - pts[seg]) * s)
+    return waypoint_path(pts, g.durations, dt)
 
 
 def band_force(arm: engine.Arm, model: mjx.Model, d: mjx.Data) -> Float[Array, "3"]:
@@ -200,8 +194,6 @@ def demonstration(key, geometry: BandGeometry = BandGeometry(), *, dt: float = 0
     """Seed 000's demonstration: the synthetic human carries the band along :func:`reference_path`,
     relaxed until the band is taut and stiffening with its tension (:func:`jaxskill.demos.loaded_demonstration`).
     The hand path is in the robot's frame (the camera-to-robot calibration is taken as known)."""
-    from ..demos import loaded_demonstration
-
     path = reference_path(geometry, dt)
     length = jnp.linalg.norm(path - jnp.asarray(geometry.anchor), axis=1)
     tension = band_stiffness(pounds, geometry) * jnp.maximum(length - geometry.rest_length, 0.0)

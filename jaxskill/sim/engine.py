@@ -151,6 +151,7 @@ def site_jacobian(arm: Arm, model: mjx.Model, d: mjx.Data, site: int) -> Float[A
 
 
 def observe(arm: Arm, model: mjx.Model, d: mjx.Data) -> Observation:
+    """The :class:`Observation` of state ``d`` (after ``fwd_position`` and ``fwd_velocity``)."""
     n = arm.n_arm
     jac = site_jacobian(arm, model, d, arm.ee_site)
     return Observation(q=d.qpos[:n], qdot=d.qvel[:n], pos=d.site_xpos[arm.ee_site],

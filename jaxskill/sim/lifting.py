@@ -24,7 +24,7 @@ from mujoco import mjx
 
 from .. import control
 from .._checks import as_float_array, check_finite
-from ..demos import minimum_jerk
+from ..demos import waypoint_path
 from . import engine
 
 BOTTLE_MASS = 0.05  # kg, empty 0.5 L bottle
@@ -55,12 +55,7 @@ def reference_path(geometry: LiftGeometry = LiftGeometry(), dt: float = 0.002) -
     pts = np.array([[g.start[0], g.y, g.start[1]], [g.start[0], g.y, g.start[1]],
                     [g.obstacle_x1 + 0.04, g.y, over_z], [g.obstacle_x0 - 0.04, g.y, over_z],
                     [g.goal[0], g.y, g.goal[1]], [g.goal[0], g.y, g.goal[1]]])
-    edges = np.concatenate([[0.0], np.cumsum(g.durations)])
-    t = np.arange(int(round(edges[-1] / dt)) + 1) * dt
-    seg = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(g.durations) - 1)
-    u = (t - edges[seg]) / np.asarray(g.durations)[seg]
-    s = np.asarray(minimum_jerk(jnp.asarray(u)))[:, None]
-    return jnp.asarray(pts[seg] + (pts[seg + 1] - pts[seg]) * s)
+    return waypoint_path(pts, g.durations, dt)
 
 
 def build(arm: str = "ur5") -> engine.Arm:
