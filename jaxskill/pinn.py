@@ -1,0 +1,276 @@
+"""Physics-informed impedance estimators (seed 003 section II-B): TCN-MLP and TCN-PINN in Equinox.
+
+Both map a window of multimodal signals ``(T = 49, C)`` (200 Hz, the 260 ms after a force pulse less the
+15 ms guard) to the endpoint impedance along the pulse axis ``[M, D, K]`` (kg, N·s/m, N/m):
+
+* :class:`TCNMLP` (the baseline, 25 channels): a 1x1 projection to 64 channels, five residual causal TCN
+  blocks (kernel 3, dilations 1-16, BatchNorm, ReLU, dropout 0.1), global average pooling and one head
+  Linear(64, 32)-ReLU-Dropout(0.1)-Linear(32, 3)-Softplus.
+* :class:`TCNPINN` (37 channels): 128 channels, four blocks (dilations 1-8, GroupNorm(1, 128)), and three
+  heads Linear(128, 128)-SiLU-Dropout(0.2)-Linear(128, 1)-Softplus.
+
+Losses: the data loss of eq. 7 (asymmetric relative MAE plus a small absolute term on median-normalized
+targets, inverse-median weights), the physics loss of eq. 8 (the force reconstructed by eq. 5,
+``F = M a + D v + K e``, against the measured one, normalized by the median |F| and weighted by the
+excitation), and the total of eq. 6 with lambda raised by a cosine warm-up. Metrics: eq. 9-11.
+
+Models work on one window; batch them with ``jax.vmap`` (the BatchNorm model needs ``axis_name="batch"``
+and its state, as equinox's stateful layers do: :func:`apply`).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PRNGKeyArray
+
+from ._checks import as_float_array, check_finite
+
+WINDOW = 49  # samples per window (seed 003: 200 Hz x 245 ms)
+CHANNELS_MLP = 25  # 7 EMG envelopes, cos/sin of 5 joint angles, 5 joint velocities, 3 axis indicators
+CHANNELS_PINN = 37  # + end-effector pose, velocity, acceleration and force along the axes (12)
+TARGETS = ("M", "D", "K")
+
+
+class CausalConv(eqx.Module):
+    """A dilated 1-D convolution padded ``(k - 1) d`` on the left only, so output ``t`` sees inputs
+    ``<= t`` (the receptive field grows only towards the past). Input and output ``(C, T)``."""
+
+    conv: eqx.nn.Conv1d
+    pad: int = eqx.field(static=True)
+
+    def __init__(self, c_in: int, c_out: int, kernel: int, dilation: int, *, key: PRNGKeyArray):
+        self.pad = (kernel - 1) * dilation
+        self.conv = eqx.nn.Conv1d(c_in, c_out, kernel, dilation=dilation, padding=((self.pad, 0),), key=key)
+
+    def __call__(self, x: Float[Array, "C T"]) -> Float[Array, "C T"]:
+        return self.conv(x)
+
+
+class TCNBlock(eqx.Module):
+    """Two causal convolutions, each followed by normalization, activation and dropout, plus the
+    residual: ``x + drop(act(norm(conv2(drop(act(norm(conv1(x))))))))``. ``norm`` is ``"batch"``
+    (BatchNorm over the vmapped batch, stateful) or ``"group"`` (GroupNorm(1, C), per window)."""
+
+    conv1: CausalConv
+    conv2: CausalConv
+    norm1: eqx.Module
+    norm2: eqx.Module
+    dropout: eqx.nn.Dropout
+    norm: str = eqx.field(static=True)
+
+    def __init__(self, channels: int, dilation: int, *, norm: str, dropout: float, key: PRNGKeyArray):
+        k1, k2 = jax.random.split(key)
+        self.conv1 = CausalConv(channels, channels, 3, dilation, key=k1)
+        self.conv2 = CausalConv(channels, channels, 3, dilation, key=k2)
+        if norm == "batch":
+            # batch statistics in training, a running average (EMA) at inference, like BatchNorm1d
+            make = lambda: eqx.nn.BatchNorm(channels, axis_name="batch", mode="ema", momentum=0.9)  # noqa: E731
+        elif norm == "group":
+            make = lambda: eqx.nn.GroupNorm(1, channels)  # noqa: E731
+        else:
+            raise ValueError(f"norm must be 'batch' or 'group', got {norm!r}.")
+        self.norm1, self.norm2 = make(), make()
+        self.dropout = eqx.nn.Dropout(dropout)
+        self.norm = norm
+
+    def __call__(self, x, state, *, key, inference: bool, act):
+        k1, k2 = jax.random.split(key)
+        h = self.conv1(x)
+        h, state = self._normalize(self.norm1, h, state, inference)
+        h = self.dropout(act(h), key=k1, inference=inference)
+        h = self.conv2(h)
+        h, state = self._normalize(self.norm2, h, state, inference)
+        h = self.dropout(act(h), key=k2, inference=inference)
+        return x + h, state
+
+    def _normalize(self, layer, h, state, inference):
+        if self.norm == "batch":
+            return layer(h, state, inference=inference)
+        return layer(h), state
+
+
+class _Encoder(eqx.Module):
+    proj: eqx.nn.Conv1d
+    blocks: tuple
+    act_name: str = eqx.field(static=True)
+
+    def __init__(self, c_in, hidden, dilations, norm, dropout, act_name, key):
+        keys = jax.random.split(key, len(dilations) + 1)
+        self.proj = eqx.nn.Conv1d(c_in, hidden, 1, key=keys[0])
+        self.blocks = tuple(TCNBlock(hidden, d, norm=norm, dropout=dropout, key=k)
+                            for d, k in zip(dilations, keys[1:]))
+        self.act_name = act_name
+
+    def __call__(self, x, state, *, key, inference):
+        act = jax.nn.relu if self.act_name == "relu" else jax.nn.silu
+        h = self.proj(x.T)  # (T, C) -> (hidden, T)
+        for block, k in zip(self.blocks, jax.random.split(key, len(self.blocks))):
+            h, state = block(h, state, key=k, inference=inference, act=act)
+        return jnp.mean(h, axis=1), state  # global average pooling over time
+
+
+class _Head(eqx.Module):
+    """Linear - activation - Dropout - Linear (the Softplus is applied by the model)."""
+
+    lin1: eqx.nn.Linear
+    lin2: eqx.nn.Linear
+    dropout: eqx.nn.Dropout
+    act_name: str = eqx.field(static=True)
+
+    def __init__(self, d_in, d_hidden, d_out, dropout, act_name, key):
+        k1, k2 = jax.random.split(key)
+        self.lin1 = eqx.nn.Linear(d_in, d_hidden, key=k1)
+        self.lin2 = eqx.nn.Linear(d_hidden, d_out, key=k2)
+        self.dropout = eqx.nn.Dropout(dropout)
+        self.act_name = act_name
+
+    def __call__(self, h, *, key, inference: bool):
+        act = jax.nn.relu if self.act_name == "relu" else jax.nn.silu
+        return self.lin2(self.dropout(act(self.lin1(h)), key=key, inference=inference))
+
+
+def _check_window(x, n_channels: int):
+    if x.ndim != 2 or x.shape != (WINDOW, n_channels):
+        raise ValueError(f"window must have shape ({WINDOW}, {n_channels}) (samples, channels), got {x.shape}.")
+
+
+class TCNMLP(eqx.Module):
+    """Seed 003's baseline TCN-MLP (Table I, first column). ``model(x, state, key=, inference=)`` on one
+    window ``x (49, 25)`` returns ``([M, D, K], state)``; vmap with ``axis_name="batch"``."""
+
+    encoder: _Encoder
+    head: _Head
+    n_channels: int = eqx.field(static=True)
+
+    def __init__(self, key: PRNGKeyArray, n_channels: int = CHANNELS_MLP):
+        k1, k2 = jax.random.split(key)
+        self.encoder = _Encoder(n_channels, 64, (1, 2, 4, 8, 16), "batch", 0.1, "relu", k1)
+        self.head = _Head(64, 32, 3, 0.1, "relu", k2)
+        self.n_channels = n_channels
+
+    def __call__(self, x, state, *, key, inference: bool = False):
+        _check_window(x, self.n_channels)
+        k_enc, k_head = jax.random.split(key)
+        h, state = self.encoder(x, state, key=k_enc, inference=inference)
+        return jax.nn.softplus(self.head(h, key=k_head, inference=inference)), state
+
+
+class TCNPINN(eqx.Module):
+    """Seed 003's TCN-PINN (Table I, second column): three heads on a GroupNorm encoder, so it is
+    stateless; ``state`` passes through unchanged (None is fine). One window ``(49, 37)`` -> ``[M, D, K]``."""
+
+    encoder: _Encoder
+    heads: tuple
+    n_channels: int = eqx.field(static=True)
+
+    def __init__(self, key: PRNGKeyArray, n_channels: int = CHANNELS_PINN):
+        keys = jax.random.split(key, 4)
+        self.encoder = _Encoder(n_channels, 128, (1, 2, 4, 8), "group", 0.1, "silu", keys[0])
+        self.heads = tuple(_Head(128, 128, 1, 0.2, "silu", k) for k in keys[1:])
+        self.n_channels = n_channels
+
+    def __call__(self, x, state=None, *, key, inference: bool = False):
+        _check_window(x, self.n_channels)
+        k_enc, *k_heads = jax.random.split(key, 4)
+        h, state = self.encoder(x, state, key=k_enc, inference=inference)
+        out = jnp.concatenate([head(h, key=k, inference=inference) for head, k in zip(self.heads, k_heads)])
+        return jax.nn.softplus(out), state
+
+
+def init(kind: str, key: PRNGKeyArray):
+    """``(model, state)`` for ``kind`` ``"mlp"`` (TCN-MLP) or ``"pinn"`` (TCN-PINN)."""
+    if kind == "mlp":
+        return eqx.nn.make_with_state(TCNMLP)(key)
+    if kind == "pinn":
+        return TCNPINN(key), None
+    raise ValueError(f"kind must be 'mlp' or 'pinn', got {kind!r}.")
+
+
+def apply(model, state, windows, key, *, inference: bool = False):
+    """A batch of windows ``(B, 49, C)`` -> ``([M, D, K] (B, 3), state)``; BatchNorm statistics are
+    taken over the batch (``axis_name="batch"``) and the running averages come back in ``state``."""
+    windows = as_float_array("windows", windows, min_ndim=3)
+    keys = jax.random.split(key, windows.shape[0])
+    fn = lambda x, s, k: model(x, s, key=k, inference=inference)  # noqa: E731
+    return jax.vmap(fn, in_axes=(0, None, 0), out_axes=(0, None), axis_name="batch")(windows, state, keys)
+
+
+# --------------------------------------------------------------------------- losses (eq. 5-8)
+
+
+def data_loss(pred, target, median, *, tau: float = 0.6, beta: float = 0.1, eps: float = 1e-6):
+    """Seed 003 eq. 7 on median-normalized targets.
+
+    ``pred``, ``target`` ``(B, 3)`` in physical units; ``median`` ``(3,)`` the training set's median
+    |target| per parameter. Both are divided by ``median``; per parameter
+    ``w_i E[alpha_i |y - y_hat| / (|y_hat| + eps) + beta |y - y_hat|]`` with ``alpha = tau`` where the
+    prediction underestimates (``y < y_hat``) and ``1 - tau`` otherwise, and ``w_i`` the inverse median
+    normalized to sum to one.
+    """
+    median = jnp.asarray(median)
+    y, y_hat = pred / median, target / median
+    err = jnp.abs(y - y_hat)
+    alpha = jnp.where(y < y_hat, tau, 1.0 - tau)
+    w = (1.0 / median) / jnp.sum(1.0 / median)
+    per = jnp.mean(alpha * err / (jnp.abs(y_hat) + eps) + beta * err, axis=0)
+    return jnp.sum(w * per)
+
+
+def reconstructed_force(params, acc, vel, disp):
+    """Seed 003 eq. 5 per window: ``F(t) = M a(t) + D v(t) + K e(t)``; ``params (..., 3)``, signals
+    ``(..., T)`` along the pulse axis."""
+    return params[..., 0:1] * acc + params[..., 1:2] * vel + params[..., 2:3] * disp
+
+
+def excitation_weights(acc, vel, disp, eps: float = 1e-12):
+    """``w(t)`` of eq. 8, proportional to the excitation: the sum of ``|a|, |v|, |e|`` each scaled by its
+    mean over the batch, normalized to mean one."""
+    parts = [jnp.abs(x) / (jnp.mean(jnp.abs(x)) + eps) for x in (acc, vel, disp)]
+    w = sum(parts)
+    return w / (jnp.mean(w) + eps)
+
+
+def physics_loss(params, acc, vel, disp, force, f_scale):
+    """Seed 003 eq. 8: ``E_t[((F(t) - F_hat(t)) / F_scale)^2 w(t)]`` over the batch ``(B, T)``;
+    ``f_scale`` the median |F_hat| of the training data (N)."""
+    resid = (reconstructed_force(params, acc, vel, disp) - force) / f_scale
+    return jnp.mean(resid**2 * excitation_weights(acc, vel, disp))
+
+
+def physics_weight(step, warmup_steps: int, lam_max: float = 0.4):
+    """Cosine warm-up of eq. 6's lambda from 0 to ``lam_max`` over ``warmup_steps``, then constant."""
+    u = jnp.clip(jnp.asarray(step, jnp.float32) / max(warmup_steps, 1), 0.0, 1.0)
+    return lam_max * 0.5 * (1.0 - jnp.cos(jnp.pi * u))
+
+
+# --------------------------------------------------------------------------- metrics (eq. 9-11)
+
+
+class Metrics(eqx.Module):
+    """Per parameter ``(3,)`` (M, D, K): ``mae`` (physical units), ``nmae`` (percent of the training
+    median), ``r2``."""
+
+    mae: Float[Array, "3"]
+    nmae: Float[Array, "3"]
+    r2: Float[Array, "3"]
+
+
+def metrics(pred, target, train_median) -> Metrics:
+    """Seed 003 eq. 9-11 on unscaled values: ``pred``, ``target`` ``(N, 3)``."""
+    pred = check_finite("pred", as_float_array("pred", pred, min_ndim=2))
+    target = as_float_array("target", target, min_ndim=2)
+    if pred.shape != target.shape or pred.shape[-1] != 3:
+        raise ValueError(f"pred and target must both have shape (N, 3), got {pred.shape} and {target.shape}.")
+    err = jnp.abs(pred - target)
+    mae = jnp.mean(err, axis=0)
+    nmae = 100.0 * jnp.mean(err / jnp.abs(jnp.asarray(train_median)), axis=0)
+    ss_res = jnp.sum((pred - target) ** 2, axis=0)
+    ss_tot = jnp.sum((target - jnp.mean(target, axis=0)) ** 2, axis=0)
+    return Metrics(mae=mae, nmae=nmae, r2=1.0 - ss_res / ss_tot)
+
+
+__all__ = ["TCNMLP", "TCNPINN", "TCNBlock", "CausalConv", "init", "apply", "data_loss", "physics_loss",
+           "reconstructed_force", "excitation_weights", "physics_weight", "metrics", "Metrics", "WINDOW",
+           "CHANNELS_MLP", "CHANNELS_PINN"]

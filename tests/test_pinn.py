@@ -1,0 +1,143 @@
+"""TCN-MLP / TCN-PINN models, the losses of seed 003 eq. 5-8 and the metrics of eq. 9-11."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from jaxskill import pinn
+
+
+def _windows(key, n, c):
+    return jax.random.normal(key, (n, pinn.WINDOW, c))
+
+
+@pytest.mark.parametrize("kind,c", [("mlp", pinn.CHANNELS_MLP), ("pinn", pinn.CHANNELS_PINN)])
+def test_models_shapes_positive_outputs_and_jit(kind, c):
+    model, state = pinn.init(kind, jax.random.PRNGKey(0))
+    x = _windows(jax.random.PRNGKey(1), 8, c)
+    out, new_state = eqx.filter_jit(pinn.apply)(model, state, x, jax.random.PRNGKey(2))
+    assert out.shape == (8, 3) and bool(jnp.all(out > 0)) and bool(jnp.all(jnp.isfinite(out)))
+    # inference is deterministic (no dropout) and, for the BatchNorm model, uses the running statistics
+    a, _ = pinn.apply(model, new_state, x, jax.random.PRNGKey(3), inference=True)
+    b, _ = pinn.apply(model, new_state, x, jax.random.PRNGKey(4), inference=True)
+    np.testing.assert_array_equal(a, b)
+    single, _ = pinn.apply(model, new_state, x[:1], jax.random.PRNGKey(5), inference=True)
+    np.testing.assert_allclose(single[0], a[0], rtol=1e-5, atol=1e-6)  # one window does not see the others
+
+
+def test_causal_convolution_sees_only_the_past():
+    conv = pinn.CausalConv(4, 5, 3, 4, key=jax.random.PRNGKey(0))
+    x = jax.random.normal(jax.random.PRNGKey(1), (4, 30))
+    y = conv(x)
+    assert y.shape == (5, 30)
+    t = 17
+    x2 = x.at[:, t:].add(1.0)  # change the present and future of sample t
+    y2 = conv(x2)
+    np.testing.assert_allclose(y2[:, :t], y[:, :t], atol=1e-6)
+    assert not np.allclose(y2[:, t], y[:, t])
+    # the receptive field of one conv is (k - 1) d + 1 = 9 samples
+    x3 = x.at[:, t - 9].add(1.0)
+    np.testing.assert_allclose(conv(x3)[:, t], y[:, t], atol=1e-6)
+
+
+def test_data_loss_matches_eq7_by_hand():
+    pred = jnp.array([[1.0, 10.0, 300.0], [2.0, 30.0, 500.0]])
+    target = jnp.array([[1.5, 20.0, 400.0], [1.5, 20.0, 400.0]])
+    median = jnp.array([1.5, 20.0, 400.0])
+    y, y_hat = np.asarray(pred) / np.asarray(median), np.asarray(target) / np.asarray(median)
+    err = np.abs(y - y_hat)
+    alpha = np.where(y < y_hat, 0.6, 0.4)
+    w = (1 / np.asarray(median)) / np.sum(1 / np.asarray(median))
+    want = np.sum(w * np.mean(alpha * err / (np.abs(y_hat) + 1e-6) + 0.1 * err, axis=0))
+    np.testing.assert_allclose(pinn.data_loss(pred, target, median), want, rtol=1e-6)
+    # underestimation costs more than the same overestimation (tau = 0.6)
+    lo = pinn.data_loss(target * 0.8, target, median)
+    hi = pinn.data_loss(target * 1.2, target, median)
+    assert float(lo) > float(hi)
+
+
+def test_physics_loss_matches_eq8_by_hand():
+    params = jnp.array([[1.0, 2.0, 3.0]])
+    acc, vel, disp = jnp.array([[1.0, 0.0]]), jnp.array([[0.0, 1.0]]), jnp.array([[1.0, 1.0]])
+    f_exact = jnp.array([[4.0, 5.0]])  # eq. 5: 1*1 + 2*0 + 3*1, 1*0 + 2*1 + 3*1
+    np.testing.assert_allclose(pinn.reconstructed_force(params, acc, vel, disp), f_exact)
+    assert float(pinn.physics_loss(params, acc, vel, disp, f_exact, 2.0)) == 0.0
+    # w(t): |a|/mean|a| + |v|/mean|v| + |e|/mean|e| = [2+0+1, 0+2+1] = [3, 3] -> normalized [1, 1]
+    loss = pinn.physics_loss(params, acc, vel, disp, f_exact + jnp.array([[1.0, -2.0]]), 2.0)
+    np.testing.assert_allclose(loss, np.mean(np.array([0.5, -1.0]) ** 2 * np.array([1.0, 1.0])), rtol=1e-6)
+    w = pinn.excitation_weights(jnp.array([[2.0, 0.0]]), jnp.array([[0.0, 0.0]]), jnp.array([[1.0, 1.0]]))
+    np.testing.assert_allclose(w, np.array([[3.0, 1.0]]) / 2.0, rtol=1e-5)
+
+
+def test_cosine_warmup():
+    lam = [float(pinn.physics_weight(s, 100)) for s in (0, 50, 100, 500)]
+    np.testing.assert_allclose(lam, [0.0, 0.2, 0.4, 0.4], atol=1e-6)
+
+
+def test_metrics_eq9_11():
+    rng = np.random.default_rng(0)
+    target = rng.uniform(1, 2, (50, 3))
+    pred = target + rng.normal(0, 0.1, (50, 3))
+    m = pinn.metrics(pred, target, np.median(target, axis=0))
+    np.testing.assert_allclose(m.mae, np.mean(np.abs(pred - target), 0), rtol=1e-5)
+    np.testing.assert_allclose(m.nmae, 100 * np.mean(np.abs(pred - target), 0) / np.median(target, 0), rtol=1e-5)
+    r2 = 1 - np.sum((pred - target) ** 2, 0) / np.sum((target - target.mean(0)) ** 2, 0)
+    np.testing.assert_allclose(m.r2, r2, rtol=1e-5)
+    with pytest.raises(ValueError, match="shape"):
+        pinn.metrics(pred[:, :2], target[:, :2], [1.0, 1.0])
+
+
+def test_bad_windows_are_named():
+    model, state = pinn.init("pinn", jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match=r"window must have shape \(49, 37\)"):
+        pinn.apply(model, state, jnp.zeros((2, 40, 37)), jax.random.PRNGKey(1))
+    with pytest.raises(ValueError, match=r"\(49, 37\)"):
+        pinn.apply(model, state, jnp.zeros((2, 49, 25)), jax.random.PRNGKey(1))
+    with pytest.raises(ValueError, match="kind"):
+        pinn.init("lstm", jax.random.PRNGKey(0))
+
+
+def test_pinn_loss_falls_on_a_tiny_dataset():
+    """A few hundred Adam steps on windows whose force obeys eq. 5 with window-specific M, D, K:
+    the total loss (eq. 6) falls and the gradients stay finite."""
+    key = jax.random.PRNGKey(0)
+    n = 32
+    k1, k2, k3 = jax.random.split(key, 3)
+    true = jnp.stack([jax.random.uniform(k1, (n,), minval=0.8, maxval=1.6),
+                      jax.random.uniform(k2, (n,), minval=10.0, maxval=40.0),
+                      jax.random.uniform(k3, (n,), minval=150.0, maxval=600.0)], 1)
+    t = jnp.arange(pinn.WINDOW) / 200.0
+    disp = 0.01 * jnp.sin(2 * jnp.pi * 3 * t)[None] * jnp.ones((n, 1))
+    vel, acc = jnp.gradient(disp, 1 / 200.0, axis=1), jnp.gradient(jnp.gradient(disp, 1 / 200.0, axis=1), 1 / 200.0,
+                                                                   axis=1)
+    force = pinn.reconstructed_force(true, acc, vel, disp)
+    feats = jnp.stack([disp * 100, vel * 10, acc, force / 5.0], -1)  # (n, T, 4) informative channels
+    x = jnp.concatenate([feats, jnp.zeros((n, pinn.WINDOW, pinn.CHANNELS_PINN - 4))], -1)
+    median = jnp.median(true, 0)
+    model, _ = pinn.init("pinn", jax.random.PRNGKey(1))
+    opt = optax.adam(1e-3)
+    opt_state = opt.init(eqx.filter(model, eqx.is_inexact_array))
+    f_scale = jnp.median(jnp.abs(force))
+
+    def loss_fn(m, k, lam):
+        pred, _ = pinn.apply(m, None, x, k)
+        return pinn.data_loss(pred, true, median) + lam * pinn.physics_loss(pred, acc, vel, disp, force, f_scale)
+
+    @eqx.filter_jit
+    def step(m, s, k, i):
+        lam = pinn.physics_weight(i, 100)
+        loss, g = eqx.filter_value_and_grad(loss_fn)(m, k, lam)
+        updates, s = opt.update(g, s, eqx.filter(m, eqx.is_inexact_array))
+        return eqx.apply_updates(m, updates), s, loss, g
+
+    losses = []
+    for i in range(300):
+        model, opt_state, loss, g = step(model, opt_state, jax.random.fold_in(key, i), jnp.asarray(i))
+        losses.append(float(loss))
+    assert all(np.isfinite(losses))
+    assert np.mean(losses[-20:]) < 0.5 * np.mean(losses[:5]), (losses[:5], losses[-20:])
+    leaves = jax.tree.leaves(eqx.filter(g, eqx.is_inexact_array))
+    assert all(bool(jnp.all(jnp.isfinite(leaf))) for leaf in leaves)
