@@ -63,6 +63,7 @@ def run(args):
     geometry = band.BandGeometry()
     key = jax.random.PRNGKey(args.seed)
     k_demo, k_var = jax.random.split(key)
+    print("demonstration (camera path + sEMG stiffness) -> DMP ...", flush=True)
     demo, model, x, dt = skill(k_demo, geometry)
     arm = band.build(geometry)
     path = x[:, :3]
@@ -81,8 +82,10 @@ def run(args):
 
     batched = engine.sharded_vmap(one, (None, None, 0, 0, 0))  # the batch split over the cores
     nominal = jax.jit(one)
+    from tqdm import tqdm
+
     results, runs = {}, {}
-    for name, (pounds, gain) in TASKS.items():
+    for name, (pounds, gain) in tqdm(TASKS.items(), desc=f"band tasks x {b} variations", unit="task"):
         r = batched(pounds, gain, band_scale, stiff_scale, pole)
         nom = nominal(pounds, gain, 1.0, 1.0, geometry.pole_top)
         runs[f"{name} ({pounds:g} lb, x{gain:g})"] = {"pos": nom.pos, "stiffness": nom.stiffness,

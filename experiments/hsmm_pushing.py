@@ -63,6 +63,7 @@ def run(args):
 
     key = jax.random.PRNGKey(args.seed)
     k_learn, k_var = jax.random.split(key)
+    print(f"{args.demos} demonstrations, HSMM (8 states, {args.em_iter} EM iterations), HSMM-GMR ...", flush=True)
     dm, path, k_star, f_star = learn(k_learn, args.demos, 8, args.em_iter)
     arm = pushing.build()
     dt = float(arm.native.opt.timestep)
@@ -84,8 +85,10 @@ def run(args):
         return pushing.rollout(arm, arm.model, path_s, k, f_s, scene=scene, use_force=use_force, q_ref=q_ref)
 
     batched = engine.sharded_vmap(one, (None, None, 0))  # the batch split over the cores
+    from tqdm import tqdm
+
     results, traces = {}, {}
-    for name, (k, use_force) in conditions.items():
+    for name, (k, use_force) in tqdm(conditions.items(), desc=f"conditions x {b} variations", unit="cond"):
         r = batched(k, use_force, scenes)
         force = np.asarray(r.force)
         contact = np.mean(force, axis=0) > 0.5
