@@ -37,31 +37,13 @@ import statistics
 import sys
 import time
 
+from jaxskill._platform import usable_cores, use_fast_cpu_flags
+
 MATCH_STEPS = 100  # qpos of a variant is compared with native after this many steps
 MATCH_TOL = 1e-5
 # Joint PD gains of the controlled step (N·m/rad, N·m·s/rad): stiff for the big joints, soft wrists.
 PD_KP = (400.0, 400.0, 300.0, 40.0, 40.0, 20.0)
 PD_KD = (40.0, 40.0, 30.0, 4.0, 4.0, 2.0)
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
-
-
-def _set_xla_flags(host_devices: int) -> None:
-    """The project's fast CPU flag (where jaxlib knows it) and one XLA host device per core.
-
-    Must run before JAX initializes its backend. The host-device flag only affects the CPU platform.
-    """
-    from jaxskill._platform import use_fast_cpu_flags
-
-    use_fast_cpu_flags()
-    current = os.environ.get("XLA_FLAGS", "")
-    if host_devices > 1 and "xla_force_host_platform_device_count" not in current:
-        os.environ["XLA_FLAGS"] = f"{current} --xla_force_host_platform_device_count={host_devices}".strip()
 
 
 def race(calls, repeats):
@@ -300,7 +282,7 @@ def controlled_fn(arm, model, kp, kd, lean=False):
         return lean_integrate(model, mjx.fwd_actuation(model, d)), obs.q
 
     def run(qpos0, offsets):
-        d = engine.make_data(arm, qpos0, model=model)
+        d = engine.make_data(arm, qpos0)
         if lean:
             return jax.lax.scan(lean_body, d, offsets)[1]
         _, obs, _ = engine.simulate(arm, model, d, policy, None, offsets, offsets.shape[0])
@@ -502,8 +484,8 @@ def main(argv=None):
     p.add_argument("--batches", default="1,64,1024", help="comma-separated batch sizes")
     p.add_argument("--steps", type=int, default=500, help="steps per rollout (2 ms each)")
     p.add_argument("--repeats", type=int, default=5, help="timed rounds (interleaved) after the first call")
-    p.add_argument("--threads", type=int, default=_cores(), help="native rollout threads (default: all cores)")
-    p.add_argument("--host-devices", type=int, default=_cores(),
+    p.add_argument("--threads", type=int, default=usable_cores(), help="native rollout threads (default: all cores)")
+    p.add_argument("--host-devices", type=int, default=usable_cores(),
                    help="XLA:CPU host devices for the sharded figures (default: one per core; 1: none)")
     p.add_argument("--no-controlled", action="store_true", help="skip the engine.simulate figures")
     p.add_argument("--variants", action="store_true", help="also measure the model-option variants")
@@ -513,7 +495,7 @@ def main(argv=None):
     p.add_argument("--json", default=None, help="write the figures to this file")
     args = p.parse_args(argv)
 
-    _set_xla_flags(args.host_devices)
+    use_fast_cpu_flags(host_devices=args.host_devices)  # before JAX starts
     import jax
     import mujoco
     import numpy as np
@@ -523,11 +505,11 @@ def main(argv=None):
     devices = jax.devices()
     dev = devices[0]
     out = {"backend": jax.default_backend(), "device": str(dev), "device_kind": dev.device_kind,
-           "n_devices": len(devices), "xla_flags": os.environ.get("XLA_FLAGS", ""), "cores": _cores(),
+           "n_devices": len(devices), "xla_flags": os.environ.get("XLA_FLAGS", ""), "cores": usable_cores(),
            "native_threads": args.threads, "jax": jax.__version__, "mujoco": mujoco.__version__,
            "steps": args.steps, "load_average_at_start": os.getloadavg()}
     print(f"JAX {jax.__version__} backend {out['backend']}: {len(devices)} x {dev.device_kind} ({dev}); "
-          f"mujoco {mujoco.__version__}; native rollout on {args.threads} threads of {_cores()} cores")
+          f"mujoco {mujoco.__version__}; native rollout on {args.threads} threads of {usable_cores()} cores")
     print(f"XLA_FLAGS={out['xla_flags']!r}; load average at start "
           + " ".join(f"{x:.2f}" for x in out["load_average_at_start"])
           + " (other processes on the cores skew native and MJX alike; ratios are taken within one run)")

@@ -32,23 +32,13 @@ TASKS = {"reproduction": (10.0, 1.0), "subtask 1": (20.0, 1.0), "subtask 2": (20
 ROBOT_GAIN = 2.0  # the robot's stiffness is twice the human's (seed 000, section 3.2)
 
 
-def smooth_demo(demo):
-    """Seed 000 smooths its signals before learning: the camera path by a cubic Savitzky-Golay fit over
-    0.31 s, the sEMG stiffness by a zero-phase 2nd-order 1.5 Hz low-pass."""
-    from jaxskill import signals
-
-    pos = signals.savgol(demo.position[0], 31, 3)
-    stiff = signals.sosfiltfilt(signals.butter(2, 1.5, 1.0 / demo.dt), demo.stiffness[0])
-    return pos, stiff
-
-
 def skill(key, geometry, dt_demo=0.01):
     """Demonstration -> one DMP of motion and stiffness -> reference and human stiffness at the sim step."""
     from jaxskill import dmp
     from jaxskill.sim import band
 
     demo = band.demonstration(key, geometry, dt=dt_demo)
-    y = jnp.concatenate(smooth_demo(demo), axis=1)
+    y = jnp.concatenate(band.smooth_demonstration(demo), axis=1)
     model = dmp.fit(y, dt_demo, n_basis=50)
     dt = 0.002
     n = (y.shape[0] - 1) * int(round(dt_demo / dt)) + 1

@@ -49,16 +49,8 @@ def learn(key, n_demos, n_states, n_iter):
     return dm, dm.position[0, :n], mean[:, 0], mean[:, 1]
 
 
-def upsample(x, dt_in, dt_out):
-    n = x.shape[0]
-    t_in = jnp.arange(n) * dt_in
-    t_out = jnp.arange(int(round((n - 1) * dt_in / dt_out)) + 1) * dt_out
-    if x.ndim == 1:
-        return jnp.interp(t_out, t_in, x)
-    return jax.vmap(lambda c: jnp.interp(t_out, t_in, c), in_axes=1, out_axes=1)(x)
-
-
 def run(args):
+    from jaxskill import signals
     from jaxskill.sim import engine, pushing
 
     key = jax.random.PRNGKey(args.seed)
@@ -67,7 +59,7 @@ def run(args):
     dm, path, k_star, f_star = learn(k_learn, args.demos, 8, args.em_iter)
     arm = pushing.build()
     dt = float(arm.native.opt.timestep)
-    path_s, k_s, f_s = (upsample(a, dm.dt, dt) for a in (path, k_star, f_star))
+    path_s, k_s, f_s = (signals.resample(a, 1.0 / dm.dt, 1.0 / dt, axis=0) for a in (path, k_star, f_star))
     q_ref, reachable = jax.jit(lambda p: engine.ik_path(arm, pushing.to_world(p)))(path_s)
     b = args.batch
     keys = jax.random.split(k_var, 4)

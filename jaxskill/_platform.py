@@ -26,6 +26,13 @@ def fast_cpu_flag_supported() -> bool:
     return version.startswith(_FLAG_VERSIONS)
 
 
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def use_fast_cpu_flags(host_devices: int | None = None) -> None:
     """Append the fast CPU flag to ``XLA_FLAGS`` (keeping the user's own flags) if it is not there
     and the installed jaxlib supports it.
@@ -39,8 +46,7 @@ def use_fast_cpu_flags(host_devices: int | None = None) -> None:
     if "xla_cpu_use_fusion_emitters" not in current and fast_cpu_flag_supported():
         current = f"{current} {FAST_CPU_FLAG}".strip()
     if host_devices is not None and "xla_force_host_platform_device_count" not in current:
-        n = len(os.sched_getaffinity(0)) if host_devices == -1 and hasattr(os, "sched_getaffinity") else (
-            os.cpu_count() or 1 if host_devices == -1 else int(host_devices))
+        n = usable_cores() if host_devices == -1 else int(host_devices)
         if n > 1:
             current = f"{current} --xla_force_host_platform_device_count={n}".strip()
     os.environ["XLA_FLAGS"] = current

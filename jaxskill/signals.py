@@ -450,7 +450,8 @@ def resample(x, fs_in: float, fs_out: float, *, axis: int | None = None, antiali
         x = sosfiltfilt(butter(8, 0.4 * fs_out, fs_in), x, axis=ax)
     t = jnp.arange(n, dtype=x.dtype) / fs_in
     n_out = int(math.floor((n - 1) / fs_in * fs_out + 1e-9)) + 1
-    t_new = jnp.arange(n_out, dtype=x.dtype) / fs_out
+    # in float32, k / fs_out can land an ulp past (n - 1) / fs_in, which interpolate would mark NaN
+    t_new = jnp.minimum(jnp.arange(n_out, dtype=x.dtype) / fs_out, t[-1])
     return interpolate(t_new, t, x, axis=ax)
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from jaxskill import dmp, human, identify, perturb
+from jaxskill import dmp, human, identify, perturb, signals
 from jaxskill.sim import arms, band, engine, lifting, pushing, rig
 
 
@@ -113,10 +113,7 @@ def band_skill():
     """The demonstration's DMP (motion + stiffness) and the scene."""
     g = band.BandGeometry()
     demo = band.demonstration(jax.random.PRNGKey(0), g)
-    from jaxskill import signals
-
-    y = jnp.concatenate([signals.savgol(demo.position[0], 31, 3),
-                         signals.sosfiltfilt(signals.butter(2, 1.5, 100.0), demo.stiffness[0])], axis=1)
+    y = jnp.concatenate(band.smooth_demonstration(demo), axis=1)
     model = dmp.fit(y, 0.01, n_basis=30)
     x, _, _ = dmp.rollout(model, (y.shape[0] - 1) * 5 + 1, 0.002)
     arm = band.build(g)
@@ -195,8 +192,7 @@ def test_pushing_conditions():
 
     dm = pushing_demonstrations(jax.random.PRNGKey(0), 1)
     n = int(dm.mask[0].sum())
-    up = lambda x: jax.vmap(lambda c: jnp.interp(jnp.arange((n - 1) * 5 + 1) * 0.002, jnp.arange(n) * 0.01, c),  # noqa: E731
-                            in_axes=1, out_axes=1)(x)
+    up = lambda x: signals.resample(x, 100.0, 500.0, axis=0)  # noqa: E731  (demo rate -> the 2 ms step)
     path, k, f = up(dm.position[0, :n]), up(dm.stiffness[0, :n])[:, 0], up(dm.force[0, :n])[:, 0]
     arm = pushing.build()
     q_ref, ok = jax.jit(lambda p: engine.ik_path(arm, pushing.to_world(p)))(path)

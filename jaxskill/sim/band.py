@@ -189,6 +189,17 @@ def rollout(arm: engine.Arm, model: mjx.Model, d0: mjx.Data, path, stiffness, *,
                        error=jnp.linalg.norm(obs.pos - path, axis=-1), margin=margin, success=margin > 0)
 
 
+def smooth_demonstration(demo):
+    """Seed 000 smooths its signals before learning: the camera path by a cubic Savitzky-Golay fit over
+    31 samples (0.31 s at 100 Hz), the sEMG stiffness by a zero-phase 2nd-order 1.5 Hz low-pass.
+    Returns ``(position (T, 3), stiffness (T, 3))`` of the first demonstration."""
+    from .. import signals
+
+    pos = signals.savgol(demo.position[0], 31, 3)
+    stiff = signals.sosfiltfilt(signals.butter(2, 1.5, 1.0 / demo.dt), demo.stiffness[0])
+    return pos, stiff
+
+
 def demonstration(key, geometry: BandGeometry = BandGeometry(), *, dt: float = 0.01, pounds: float = 10.0,
                   arm=None):
     """Seed 000's demonstration: the synthetic human carries the band along :func:`reference_path`,

@@ -112,9 +112,8 @@ def load(source: str = "ur5", *, n_arm: int | None = None, home=None) -> Arm:
                tool_body=int(native.site_bodyid[ee]), home=tuple(float(x) for x in qpos))
 
 
-def make_data(arm: Arm, qpos=None, qvel=None, model: mjx.Model | None = None) -> mjx.Data:
-    """An MJX state at ``qpos`` (default :func:`home`) and ``qvel`` (default zero)."""
-    model = arm.model if model is None else model
+def make_data(arm: Arm, qpos=None, qvel=None) -> mjx.Data:
+    """An MJX state at ``qpos`` (default ``arm.home``) and ``qvel`` (default zero)."""
     d = mjx.make_data(arm.native)
     qpos = np.asarray(arm.home) if qpos is None else qpos
     qpos = jnp.asarray(qpos, d.qpos.dtype)

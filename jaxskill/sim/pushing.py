@@ -155,7 +155,6 @@ def rollout(arm: engine.Arm, model: mjx.Model, path_uv, stiffness, force, *, sce
     if q_ref is None:
         q_ref, _ = engine.ik_path(arm, world)
     n_arm = arm.n_arm
-    push6 = jnp.concatenate([jnp.asarray(PUSH, world.dtype), jnp.zeros(3, world.dtype)])
     ff_on = jnp.asarray(use_force, world.dtype)  # a traced flag too: the conditions share one compilation
     # The task axes of k: push, side, vertical (world), then the three rotations.
     axes = jnp.stack([jnp.asarray(PUSH), jnp.asarray(SIDE), jnp.array([0.0, 0.0, 1.0])])
@@ -173,7 +172,7 @@ def rollout(arm: engine.Arm, model: mjx.Model, path_uv, stiffness, force, *, sce
         tip_vel = obs.vel[:3] @ jnp.asarray(PUSH, obs.vel.dtype)
         bottle_u, bottle_v = d.qpos[n_arm], d.qvel[n_arm]
         f_tip, f_bot = contact_forces(scene, tip_uv, tip_vel, bottle_u, bottle_v)
-        qfrc = engine.ee_force_to_joints(arm, model, d, f_tip * push6[:3])
+        qfrc = engine.ee_force_to_joints(arm, model, d, f_tip * jnp.asarray(PUSH, world.dtype))
         qfrc = qfrc.at[n_arm].add(f_bot)
         depth = jnp.maximum(tip_uv[0] - scene.button_contact, 0.0) * (jnp.abs(tip_uv[1] - scene.button_side)
                                                                      < scene.radius)
