@@ -83,7 +83,7 @@ def test_metrics_eq9_11():
     pred = target + rng.normal(0, 0.1, (50, 3))
     m = pinn.metrics(pred, target, np.median(target, axis=0))
     np.testing.assert_allclose(m.mae, np.mean(np.abs(pred - target), 0), rtol=1e-5)
-    np.testing.assert_allclose(m.nmae, 100 * np.mean(np.abs(pred - target), 0) / np.median(target, 0), rtol=1e-5)
+    np.testing.assert_allclose(m.nmae, np.mean(np.abs(pred - target), 0) / np.median(target, 0), rtol=1e-5)
     r2 = 1 - np.sum((pred - target) ** 2, 0) / np.sum((target - target.mean(0)) ** 2, 0)
     np.testing.assert_allclose(m.r2, r2, rtol=1e-5)
     with pytest.raises(ValueError, match="shape"):
@@ -141,3 +141,88 @@ def test_pinn_loss_falls_on_a_tiny_dataset():
     assert np.mean(losses[-20:]) < 0.5 * np.mean(losses[:5]), (losses[:5], losses[-20:])
     leaves = jax.tree.leaves(eqx.filter(g, eqx.is_inexact_array))
     assert all(bool(jnp.all(jnp.isfinite(leaf))) for leaf in leaves)
+
+
+def _reference_forward(model, state, x):
+    """One window ``(49, C)`` at inference through the equinox layers themselves, channels first, as the
+    models were first written (per-window ``Conv1d`` with its left padding, ``GroupNorm`` / ``BatchNorm``)."""
+    from jaxskill.pinn.models import TCNMLP
+
+    enc = model.encoder
+    act = jax.nn.relu if enc.act_name == "relu" else jax.nn.silu
+    h = enc.proj(x.T)
+    for blk in enc.blocks:
+        r = h
+        for conv, norm in ((blk.conv1, blk.norm1), (blk.conv2, blk.norm2)):
+            r = conv.conv(r)
+            r = norm(r, state, inference=True)[0] if blk.norm == "batch" else norm(r)
+            r = act(r)
+        h = h + r
+    h = jnp.mean(h, axis=1)
+    heads = (model.head,) if isinstance(model, TCNMLP) else model.heads
+    out = jnp.concatenate([hd.lin2(act(hd.lin1(h))) for hd in heads])
+    return jax.nn.softplus(out)
+
+
+@pytest.mark.parametrize("kind,c", [("mlp", pinn.CHANNELS_MLP), ("pinn", pinn.CHANNELS_PINN)])
+def test_batched_forward_matches_per_window_reference(kind, c):
+    model, state = pinn.init(kind, jax.random.PRNGKey(0))
+    # non-trivial weights everywhere (norm affine parameters included)
+    params, static = eqx.partition(model, eqx.is_inexact_array)
+    leaves, treedef = jax.tree.flatten(params)
+    keys = jax.random.split(jax.random.PRNGKey(7), len(leaves))
+    leaves = [v + 0.1 * jax.random.normal(k, v.shape, v.dtype) for v, k in zip(leaves, keys)]
+    model = eqx.combine(jax.tree.unflatten(treedef, leaves), static)
+    x = 2.0 * _windows(jax.random.PRNGKey(1), 6, c) + 0.5
+    if state is not None:  # running statistics away from their initial values
+        _, state = pinn.apply(model, state, x, jax.random.PRNGKey(2))
+    batched, _ = pinn.apply(model, state, x, jax.random.PRNGKey(3), inference=True)
+    ref = jnp.stack([_reference_forward(model, state, w) for w in x])
+    np.testing.assert_allclose(batched, ref, rtol=1e-5, atol=1e-7)
+    # a window alone (the single-window __call__ and a batch of one) gives the same output as in the batch
+    alone, _ = model(x[2], state, key=jax.random.PRNGKey(4), inference=True)
+    np.testing.assert_allclose(alone, batched[2], rtol=1e-5, atol=1e-7)
+    mixed = x.at[3:].set(-x[3:] * 3.0)
+    np.testing.assert_allclose(pinn.apply(model, state, mixed, jax.random.PRNGKey(5), inference=True)[0][:3],
+                               batched[:3], rtol=1e-5, atol=1e-7)
+
+
+def test_batchnorm_training_matches_vmapped_single_window_calls():
+    """The MLP's BatchNorm in training: the batched forward equals the single-window ``__call__`` vmapped with
+    ``axis_name="batch"`` (dropout switched off so both are deterministic), outputs and running statistics."""
+    model, state = pinn.init("mlp", jax.random.PRNGKey(0))
+    model = eqx.tree_at(lambda m: [b.dropout for b in m.encoder.blocks] + [m.head.dropout], model,
+                        [eqx.nn.Dropout(0.0)] * 6)
+    x = _windows(jax.random.PRNGKey(1), 8, pinn.CHANNELS_MLP)
+    clone = jax.tree.unflatten(jax.tree.structure(state), jax.tree.leaves(state))
+    a, sa = pinn.apply(model, state, x, jax.random.PRNGKey(2))
+    fn = lambda w, k: model(w, clone, key=k)  # noqa: E731
+    b, sb = jax.vmap(fn, out_axes=(0, None), axis_name="batch")(x, jax.random.split(jax.random.PRNGKey(2), 8))
+    np.testing.assert_allclose(a, b, rtol=1e-6)
+    for u, v in zip(jax.tree.leaves(sa), jax.tree.leaves(sb)):
+        np.testing.assert_allclose(u, v, rtol=1e-5, atol=1e-7)
+
+
+def test_dropout_rates_and_independence():
+    from jaxskill.pinn.models import _Dropout
+
+    h = jnp.ones((64, 49, 128))
+    drop = _Dropout(jax.random.PRNGKey(0), inference=False)
+    a, b = drop(h, 0.1), drop(h, 0.1)
+    heads = drop(jnp.ones((4096, 128)), 0.2)
+    assert abs(float(jnp.mean(a == 0)) - 0.1) < 0.003 and abs(float(jnp.mean(heads == 0)) - 0.2) < 0.005
+    np.testing.assert_allclose(jnp.max(a), 1 / 0.9)  # kept units scaled by 1 / (1 - p)
+    assert bool(jnp.any(a[0] != a[1])) and bool(jnp.any(a != b))  # per window and per layer
+    za, zb = (a == 0).astype(float).ravel(), (b == 0).astype(float).ravel()
+    assert abs(float(jnp.corrcoef(za, zb)[0, 1])) < 0.01 and abs(float(jnp.corrcoef(za[:-1], za[1:])[0, 1])) < 0.01
+    again = _Dropout(jax.random.PRNGKey(0), inference=False)(h, 0.1)
+    np.testing.assert_array_equal(again, a)  # a function of the key
+    other = _Dropout(jax.random.PRNGKey(1), inference=False)(h, 0.1)
+    assert bool(jnp.any(other != a))
+    np.testing.assert_array_equal(_Dropout(jax.random.PRNGKey(0), inference=True)(h, 0.1), h)
+    # in a model: training outputs differ from inference, and per key
+    model, _ = pinn.init("pinn", jax.random.PRNGKey(0))
+    x = _windows(jax.random.PRNGKey(1), 4, pinn.CHANNELS_PINN)
+    t1, t2 = (pinn.apply(model, None, x, jax.random.PRNGKey(k))[0] for k in (2, 3))
+    assert not np.allclose(t1, t2) and not np.allclose(t1, pinn.apply(model, None, x, jax.random.PRNGKey(2),
+                                                                      inference=True)[0])

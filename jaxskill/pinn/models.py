@@ -14,8 +14,12 @@ targets, inverse-median weights), the physics loss of eq. 8 (the force reconstru
 ``F = M a + D v + K e``, against the measured one, normalized by the median |F| and weighted by the
 excitation), and the total of eq. 6 with lambda raised by a cosine warm-up. Metrics: eq. 9-11.
 
-Models work on one window; batch them with ``jax.vmap`` (the BatchNorm model needs ``axis_name="batch"``
-and its state, as equinox's stateful layers do: :func:`apply`).
+Models' ``__call__`` works on one window (vmap it with ``axis_name="batch"`` for the BatchNorm model, as
+equinox's stateful layers need); their ``batched`` method, which :func:`apply` uses, runs a whole batch
+``(B, T, C)`` channels last at once (the single-window call is the same code on a batch of one): convolutions
+in NWC layout, GroupNorm per window over (T, C), BatchNorm over the batch, one dropout mask per layer for
+all windows. That avoids XLA:CPU's relayouts around per-window convolutions and the per-window threefry
+streams that dominated the vmapped train step.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from ._checks import as_float_array, check_finite
+from .._checks import as_float_array, check_finite
 
 WINDOW = 49  # samples per window (seed 003: 200 Hz x 245 ms)
 CHANNELS_MLP = 25  # 7 EMG envelopes, cos/sin of 5 joint angles, 5 joint velocities, 3 axis indicators
@@ -33,9 +37,100 @@ CHANNELS_PINN = 37  # + end-effector pose, velocity, acceleration and force alon
 TARGETS = ("M", "D", "K")
 
 
+def _causal_conv(x, weight, bias, dilation: int, pad: int):
+    """``x (B, T, C_in)`` (channels last) -> ``(B, T, C_out)``: the equinox ``Conv1d`` weights ``(out, in, k)``
+    and bias ``(out, 1)`` applied causally (``pad`` zeros on the left of time only)."""
+    # (shifted matmuls, one per tap or concatenated, measured 30-80 % slower in the train step on XLA:CPU)
+    y = jax.lax.conv_general_dilated(x, jnp.transpose(weight, (2, 1, 0)), (1,), [(pad, 0)],
+                                     rhs_dilation=(dilation,), dimension_numbers=("NWC", "WIO", "NWC"))
+    return y + bias[:, 0]
+
+
+def _mix32(h):
+    """The murmur3 32-bit finalizer: a bijection of uint32 with full avalanche."""
+    h = h ^ (h >> 16)
+    h = h * jnp.uint32(0x85EBCA6B)
+    h = h ^ (h >> 13)
+    h = h * jnp.uint32(0xC2B2AE35)
+    return h ^ (h >> 16)
+
+
+class _Dropout:
+    """Dropout for a whole batch at trace time: one mask per call site covering every window (so each window
+    and unit gets its own draw). Identity at inference.
+
+    The masks come from a counter-based hash (two rounds of :func:`_mix32` of the element's index keyed by
+    two 32-bit words per site, which threefry draws once from the incoming key): fused into the dropout
+    itself, it is about 25x cheaper on XLA:CPU than threefry or RBG bits for the ~400k units of a layer,
+    which dominated the train step. A unit is kept when its 32-bit draw is ``>= p 2^32``."""
+
+    MAX_SITES = 64
+
+    def __init__(self, key, inference: bool):
+        self.inference = inference
+        self.count = 0
+        if not inference:
+            self.seeds = jax.random.bits(key, (self.MAX_SITES, 2), jnp.uint32)
+
+    def __call__(self, x, p: float):
+        if self.inference or p == 0:
+            return x
+        site = self.count
+        self.count += 1
+        if site >= self.MAX_SITES:
+            raise RuntimeError(f"more than {self.MAX_SITES} dropout layers in one forward.")
+        if x.size >= 2**32:
+            raise ValueError(f"dropout on {x.size} units: the mask counter is 32-bit.")
+        index = jax.lax.iota(jnp.uint32, x.size).reshape(x.shape)
+        bits = _mix32(_mix32(index ^ self.seeds[site, 0]) + self.seeds[site, 1])
+        threshold = jnp.uint32(min(round(p * 2**32), 2**32 - 1))
+        return jnp.where(bits >= threshold, x / (1.0 - p), 0)
+
+
+def _group_norm(layer: eqx.nn.GroupNorm, h):
+    """equinox's ``GroupNorm`` per window on channels-last ``(B, T, C)``: statistics over (T, C / groups)."""
+    b, t, c = h.shape
+    y = h.reshape(b, t, layer.groups, c // layer.groups)
+    mean = jnp.mean(y, axis=(1, 3), keepdims=True)
+    var = jnp.maximum(0.0, jnp.var(y, axis=(1, 3), keepdims=True))
+    out = ((y - mean) * jax.lax.rsqrt(var + layer.eps)).reshape(h.shape)
+    return out * layer.weight + layer.bias if layer.channelwise_affine else out
+
+
+def _batch_norm(layer: eqx.nn.BatchNorm, h, state, inference: bool, axis_name):
+    """equinox's ``BatchNorm(mode="ema")`` on channels-last ``(B, T, C)``, same state entries: in training the
+    statistics over (B, T) (and over ``axis_name`` when vmapped: one window per element) are blended into the
+    running ones (momentum), which normalize the batch and come back in ``state``; at inference the running
+    ones."""
+    if inference:
+        mean, var = state.get(layer.ema_state_index)
+    else:
+        def pmean(v):
+            return v if axis_name is None else jax.lax.pmean(v, axis_name)
+
+        batch_mean = pmean(jnp.mean(h, axis=(0, 1)))
+        batch_var = jnp.maximum(0.0, pmean(jnp.mean((h - batch_mean) ** 2, axis=(0, 1))))
+        first_time = state.get(layer.ema_first_time_index)
+        state = state.set(layer.ema_first_time_index, jnp.array(False))
+        running_mean, running_var = state.get(layer.ema_state_index)
+        m = layer.momentum
+        mean = jnp.where(first_time, batch_mean, (1 - m) * batch_mean + m * running_mean)
+        var = jnp.where(first_time, batch_var, (1 - m) * batch_var + m * running_var)
+        state = state.set(layer.ema_state_index, (mean, var))
+    out = (h - mean) / jnp.sqrt(var + layer.eps)
+    return (out * layer.weight + layer.bias if layer.channelwise_affine else out), state
+
+
+def _linear(layer: eqx.nn.Linear, h):
+    """equinox's ``Linear`` on a batch ``(B, in)``."""
+    y = h @ layer.weight.T
+    return y + layer.bias if layer.use_bias else y
+
+
 class CausalConv(eqx.Module):
     """A dilated 1-D convolution padded ``(k - 1) d`` on the left only, so output ``t`` sees inputs
-    ``<= t`` (the receptive field grows only towards the past). Input and output ``(C, T)``."""
+    ``<= t`` (the receptive field grows only towards the past). ``__call__``: one window ``(C, T)``;
+    :meth:`batched`: channels last ``(B, T, C)``."""
 
     conv: eqx.nn.Conv1d
     pad: int = eqx.field(static=True)
@@ -45,13 +140,17 @@ class CausalConv(eqx.Module):
         self.conv = eqx.nn.Conv1d(c_in, c_out, kernel, dilation=dilation, padding=((self.pad, 0),), key=key)
 
     def __call__(self, x: Float[Array, "C T"]) -> Float[Array, "C T"]:
-        return self.conv(x)
+        return self.batched(x.T[None])[0].T
+
+    def batched(self, x: Float[Array, "B T C"]) -> Float[Array, "B T C"]:
+        return _causal_conv(x, self.conv.weight, self.conv.bias, self.conv.dilation[0], self.pad)
 
 
 class TCNBlock(eqx.Module):
     """Two causal convolutions, each followed by normalization, activation and dropout, plus the
     residual: ``x + drop(act(norm(conv2(drop(act(norm(conv1(x))))))))``. ``norm`` is ``"batch"``
-    (BatchNorm over the vmapped batch, stateful) or ``"group"`` (GroupNorm(1, C), per window)."""
+    (BatchNorm over the batch, stateful) or ``"group"`` (GroupNorm(1, C), per window). The forward is
+    :meth:`batched` (channels last, ``(B, T, C)``)."""
 
     conv1: CausalConv
     conv2: CausalConv
@@ -76,19 +175,24 @@ class TCNBlock(eqx.Module):
         self.norm = norm
 
     def __call__(self, x, state, *, key, inference: bool, act):
-        k1, k2 = jax.random.split(key)
-        h = self.conv1(x)
-        h, state = self._normalize(self.norm1, h, state, inference)
-        h = self.dropout(act(h), key=k1, inference=inference)
-        h = self.conv2(h)
-        h, state = self._normalize(self.norm2, h, state, inference)
-        h = self.dropout(act(h), key=k2, inference=inference)
+        """One window ``(C, T)`` (vmap with ``axis_name="batch"`` for BatchNorm in training)."""
+        y, state = self.batched(x.T[None], state, drop=_Dropout(key, inference), inference=inference, act=act,
+                                axis_name="batch")
+        return y[0].T, state
+
+    def batched(self, x, state, *, drop: _Dropout, inference: bool, act, axis_name=None):
+        h = self.conv1.batched(x)
+        h, state = self._normalize(self.norm1, h, state, inference, axis_name)
+        h = drop(act(h), self.dropout.p)
+        h = self.conv2.batched(h)
+        h, state = self._normalize(self.norm2, h, state, inference, axis_name)
+        h = drop(act(h), self.dropout.p)
         return x + h, state
 
-    def _normalize(self, layer, h, state, inference):
+    def _normalize(self, layer, h, state, inference, axis_name):
         if self.norm == "batch":
-            return layer(h, state, inference=inference)
-        return layer(h), state
+            return _batch_norm(layer, h, state, inference, axis_name)
+        return _group_norm(layer, h), state
 
 
 class _Encoder(eqx.Module):
@@ -103,16 +207,17 @@ class _Encoder(eqx.Module):
                             for d, k in zip(dilations, keys[1:]))
         self.act_name = act_name
 
-    def __call__(self, x, state, *, key, inference):
+    def batched(self, x, state, *, drop: _Dropout, inference: bool, axis_name=None):
+        """``(B, T, C_in)`` -> pooled features ``(B, hidden)``."""
         act = jax.nn.relu if self.act_name == "relu" else jax.nn.silu
-        h = self.proj(x.T)  # (T, C) -> (hidden, T)
-        for block, k in zip(self.blocks, jax.random.split(key, len(self.blocks))):
-            h, state = block(h, state, key=k, inference=inference, act=act)
+        h = x @ self.proj.weight[:, :, 0].T + self.proj.bias[:, 0]  # the 1x1 projection
+        for block in self.blocks:
+            h, state = block.batched(h, state, drop=drop, inference=inference, act=act, axis_name=axis_name)
         return jnp.mean(h, axis=1), state  # global average pooling over time
 
 
 class _Head(eqx.Module):
-    """Linear - activation - Dropout - Linear (the Softplus is applied by the model)."""
+    """Linear - activation - Dropout - Linear (the Softplus is applied by the model), on a batch ``(B, in)``."""
 
     lin1: eqx.nn.Linear
     lin2: eqx.nn.Linear
@@ -126,19 +231,20 @@ class _Head(eqx.Module):
         self.dropout = eqx.nn.Dropout(dropout)
         self.act_name = act_name
 
-    def __call__(self, h, *, key, inference: bool):
+    def batched(self, h, *, drop: _Dropout):
         act = jax.nn.relu if self.act_name == "relu" else jax.nn.silu
-        return self.lin2(self.dropout(act(self.lin1(h)), key=key, inference=inference))
+        return _linear(self.lin2, drop(act(_linear(self.lin1, h)), self.dropout.p))
 
 
-def _check_window(x, n_channels: int):
-    if x.ndim != 2 or x.shape != (WINDOW, n_channels):
-        raise ValueError(f"window must have shape ({WINDOW}, {n_channels}) (samples, channels), got {x.shape}.")
+def _check_window(shape, n_channels: int):
+    if len(shape) != 2 or tuple(shape) != (WINDOW, n_channels):
+        raise ValueError(f"window must have shape ({WINDOW}, {n_channels}) (samples, channels), got {tuple(shape)}.")
 
 
 class TCNMLP(eqx.Module):
     """Seed 003's baseline TCN-MLP (Table I, first column). ``model(x, state, key=, inference=)`` on one
-    window ``x (49, 25)`` returns ``([M, D, K], state)``; vmap with ``axis_name="batch"``."""
+    window ``x (49, 25)`` returns ``([M, D, K], state)`` (vmap with ``axis_name="batch"``); :meth:`batched`
+    (what :func:`apply` calls) on ``(B, 49, 25)`` returns ``((B, 3), state)``."""
 
     encoder: _Encoder
     head: _Head
@@ -151,15 +257,22 @@ class TCNMLP(eqx.Module):
         self.n_channels = n_channels
 
     def __call__(self, x, state, *, key, inference: bool = False):
-        _check_window(x, self.n_channels)
-        k_enc, k_head = jax.random.split(key)
-        h, state = self.encoder(x, state, key=k_enc, inference=inference)
-        return jax.nn.softplus(self.head(h, key=k_head, inference=inference)), state
+        _check_window(x.shape, self.n_channels)
+        out, state = self.batched(x[None], state, key=key, inference=inference, axis_name="batch")
+        return out[0], state
+
+    def batched(self, x, state, *, key, inference: bool = False, axis_name=None):
+        """``x (B, 49, 25)``; BatchNorm statistics over the batch (and over ``axis_name`` if vmapped)."""
+        _check_window(x.shape[1:], self.n_channels)
+        drop = _Dropout(key, inference)
+        h, state = self.encoder.batched(x, state, drop=drop, inference=inference, axis_name=axis_name)
+        return jax.nn.softplus(self.head.batched(h, drop=drop)), state
 
 
 class TCNPINN(eqx.Module):
     """Seed 003's TCN-PINN (Table I, second column): three heads on a GroupNorm encoder, so it is
-    stateless; ``state`` passes through unchanged (None is fine). One window ``(49, 37)`` -> ``[M, D, K]``."""
+    stateless; ``state`` passes through unchanged (None is fine). One window ``(49, 37)`` -> ``[M, D, K]``;
+    :meth:`batched` on ``(B, 49, 37)`` -> ``(B, 3)`` (each window normalized on its own)."""
 
     encoder: _Encoder
     heads: tuple
@@ -172,10 +285,15 @@ class TCNPINN(eqx.Module):
         self.n_channels = n_channels
 
     def __call__(self, x, state=None, *, key, inference: bool = False):
-        _check_window(x, self.n_channels)
-        k_enc, *k_heads = jax.random.split(key, 4)
-        h, state = self.encoder(x, state, key=k_enc, inference=inference)
-        out = jnp.concatenate([head(h, key=k, inference=inference) for head, k in zip(self.heads, k_heads)])
+        _check_window(x.shape, self.n_channels)
+        out, state = self.batched(x[None], state, key=key, inference=inference)
+        return out[0], state
+
+    def batched(self, x, state=None, *, key, inference: bool = False, axis_name=None):
+        _check_window(x.shape[1:], self.n_channels)
+        drop = _Dropout(key, inference)
+        h, state = self.encoder.batched(x, state, drop=drop, inference=inference, axis_name=axis_name)
+        out = jnp.concatenate([head.batched(h, drop=drop) for head in self.heads], axis=1)
         return jax.nn.softplus(out), state
 
 
@@ -190,11 +308,13 @@ def init(kind: str, key: PRNGKeyArray):
 
 def apply(model, state, windows, key, *, inference: bool = False):
     """A batch of windows ``(B, 49, C)`` -> ``([M, D, K] (B, 3), state)``; BatchNorm statistics are
-    taken over the batch (``axis_name="batch"``) and the running averages come back in ``state``."""
+    taken over the batch and the running averages come back in ``state``. The whole batch goes through the
+    channels-last forward at once (one dropout mask per layer for all windows); every window's output at
+    inference depends on that window alone."""
     windows = as_float_array("windows", windows, min_ndim=3)
-    keys = jax.random.split(key, windows.shape[0])
-    fn = lambda x, s, k: model(x, s, key=k, inference=inference)  # noqa: E731
-    return jax.vmap(fn, in_axes=(0, None, 0), out_axes=(0, None), axis_name="batch")(windows, state, keys)
+    if windows.ndim != 3:
+        _check_window(windows.shape[1:], model.n_channels)
+    return model.batched(windows, state, key=key, inference=inference)
 
 
 # --------------------------------------------------------------------------- losses (eq. 5-8)
@@ -249,8 +369,8 @@ def physics_weight(step, warmup_steps: int, lam_max: float = 0.4):
 
 
 class Metrics(eqx.Module):
-    """Per parameter ``(3,)`` (M, D, K): ``mae`` (physical units), ``nmae`` (percent of the training
-    median), ``r2``."""
+    """Per parameter ``(3,)`` (M, D, K): ``mae`` (physical units), ``nmae`` (a fraction of the training
+    median, as seed 003's Tables II-III report it; eq. 10 writes it times 100 %), ``r2``."""
 
     mae: Float[Array, "3"]
     nmae: Float[Array, "3"]
@@ -265,7 +385,7 @@ def metrics(pred, target, train_median) -> Metrics:
         raise ValueError(f"pred and target must both have shape (N, 3), got {pred.shape} and {target.shape}.")
     err = jnp.abs(pred - target)
     mae = jnp.mean(err, axis=0)
-    nmae = 100.0 * jnp.mean(err / jnp.abs(jnp.asarray(train_median)), axis=0)
+    nmae = jnp.mean(err / jnp.abs(jnp.asarray(train_median)), axis=0)
     ss_res = jnp.sum((pred - target) ** 2, axis=0)
     ss_tot = jnp.sum((target - jnp.mean(target, axis=0)) ** 2, axis=0)
     return Metrics(mae=mae, nmae=nmae, r2=1.0 - ss_res / ss_tot)

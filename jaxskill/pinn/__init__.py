@@ -1,0 +1,22 @@
+"""Physics-informed impedance estimators (seed 003 section II-B): TCN-MLP and TCN-PINN.
+
+* :mod:`~jaxskill.pinn.models`: the networks (equinox), the losses of eq. 5-8 and the metrics of eq. 9-11.
+"""
+
+from .models import CHANNELS_MLP as CHANNELS_MLP
+from .models import CHANNELS_PINN as CHANNELS_PINN
+from .models import TARGETS as TARGETS
+from .models import TCNMLP as TCNMLP
+from .models import TCNPINN as TCNPINN
+from .models import WINDOW as WINDOW
+from .models import CausalConv as CausalConv
+from .models import Metrics as Metrics
+from .models import TCNBlock as TCNBlock
+from .models import apply as apply
+from .models import data_loss as data_loss
+from .models import excitation_weights as excitation_weights
+from .models import init as init
+from .models import metrics as metrics
+from .models import physics_loss as physics_loss
+from .models import physics_weight as physics_weight
+from .models import reconstructed_force as reconstructed_force
