@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+BENCH_STAMP := $(VENV)/.installed-bench
 # The entry points (CLI, experiments, benchmarks, tests) set XLA's fast CPU flag themselves where the
 # installed jaxlib has it (jaxskill/_platform.py).
 
@@ -14,6 +15,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# the benchmarks' baselines on top of the dev install (PyTorch for benchmarks/pinn.py)
+$(BENCH_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install --quiet -e '.[dev,bench]'
+	touch $(BENCH_STAMP)
+
 run: $(STAMP)
 	$(PY) experiments/identification.py --out runs/identification
 
@@ -23,10 +29,11 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
 
-bench: $(STAMP)
+bench: $(BENCH_STAMP)
 	$(PY) benchmarks/identify.py
 	$(PY) benchmarks/representations.py
 	$(PY) benchmarks/sim.py
+	$(PY) benchmarks/pinn.py
 
 experiments: $(STAMP)
 	$(PY) experiments/identification.py --out runs/identification
