@@ -53,19 +53,24 @@ def sin2_profile(t, amplitude: float, active: float, y0: float = 0.0):
     return jnp.where(inside, y0 + (amplitude - y0) * jnp.sin(jnp.pi * t / active) ** 2, 0.0)
 
 
-def random_directions(key, n: int, *, balanced: bool = True):
+def random_directions(key, n: int, *, balanced: bool = True, axes=(0, 1, 2)):
     """Random signed axes ``(axis, sign)`` of length ``n``.
 
-    ``balanced=True`` cycles through the six directions +-X, +-Y, +-Z in shuffled blocks, as both
-    protocols do (equal counts per direction, unpredictable order).
+    ``balanced=True`` cycles through the signed directions of ``axes`` (by default the six +-X, +-Y, +-Z)
+    in shuffled blocks, as both protocols do (equal counts per direction, unpredictable order). Seed 003's
+    dynamic trials push only perpendicular to the motion: ``axes=(1, 2)``.
     """
+    axes = tuple(int(a) for a in axes)
+    if not axes or len(set(axes)) != len(axes) or not set(axes) <= {0, 1, 2}:
+        raise ValueError(f"axes must be distinct values from (0, 1, 2), got {axes}.")
+    n_dir = 2 * len(axes)
     if balanced:
-        blocks = math.ceil(n / 6)
+        blocks = math.ceil(n / n_dir)
         keys = jax.random.split(key, blocks)
-        perms = jax.vmap(lambda k: jax.random.permutation(k, 6))(keys).reshape(-1)[:n]
+        perms = jax.vmap(lambda k: jax.random.permutation(k, n_dir))(keys).reshape(-1)[:n]
     else:
-        perms = jax.random.randint(key, (n,), 0, 6)
-    return perms // 2, 1 - 2 * (perms % 2)
+        perms = jax.random.randint(key, (n,), 0, n_dir)
+    return jnp.asarray(axes)[perms // 2], 1 - 2 * (perms % 2)
 
 
 def sin2_schedule(key, duration: float, fs: float = 1000.0, *, period: float = 1.0,
@@ -106,12 +111,14 @@ def sin2_schedule(key, duration: float, fs: float = 1000.0, *, period: float = 1
 
 def force_pulse_schedule(key, duration: float, fs: float = 1000.0, *, magnitude: float = 8.0,
                          width: float = 0.08, min_gap: float = 4.0, jitter: float = 1.0,
-                         lead_in: float = 1.0, balanced: bool = True) -> Schedule:
-    """Seed 003's force pulses: ``magnitude`` N for ``width`` s along a random signed axis.
+                         lead_in: float = 1.0, balanced: bool = True, max_pulses: int | None = None,
+                         axes=(0, 1, 2)) -> Schedule:
+    """Seed 003's force pulses: ``magnitude`` N for ``width`` s along a random signed axis of ``axes``.
 
     Gaps between onsets are ``min_gap + U(0, jitter)`` seconds; the first onset is at
-    ``lead_in + U(0, jitter)``. The number of slots is fixed by ``duration / min_gap`` so shapes are
-    static; slots whose pulse would end after the trial are marked invalid and carry no force.
+    ``lead_in + U(0, jitter)``. The number of slots is fixed by ``duration / min_gap`` (at most
+    ``max_pulses``; seed 003 applies 18 per 90 s trial) so shapes are static; slots whose pulse would end
+    after the trial are marked invalid and carry no force.
     """
     for name, val in (("duration", duration), ("fs", fs), ("magnitude", magnitude), ("width", width),
                       ("min_gap", min_gap)):
@@ -122,8 +129,12 @@ def force_pulse_schedule(key, duration: float, fs: float = 1000.0, *, magnitude:
         raise ValueError(f"width ({width} s) must be shorter than min_gap ({min_gap} s).")
     n_samples = int(round(duration * fs))
     n_slots = max(1, int(math.floor((duration - lead_in) / min_gap)) + 1)
+    if max_pulses is not None:
+        if int(max_pulses) < 1:
+            raise ValueError(f"max_pulses must be a positive integer, got {max_pulses!r}.")
+        n_slots = min(n_slots, int(max_pulses))
     k_dir, k_gap = jax.random.split(key)
-    axis, sign = random_directions(k_dir, n_slots, balanced=balanced)
+    axis, sign = random_directions(k_dir, n_slots, balanced=balanced, axes=axes)
     gaps = min_gap + jitter * jax.random.uniform(k_gap, (n_slots,))
     onset_s = lead_in + jnp.cumsum(gaps) - min_gap
     onset = jnp.round(onset_s * fs).astype(jnp.int32)

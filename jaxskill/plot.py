@@ -5,13 +5,15 @@ with ``path``, writes a PNG atomically).
 * :func:`gmm_ellipses`: data and the mixture's 1- and 2-sigma ellipses in two chosen dimensions.
 * :func:`hsmm_states`: reference input, reproduced outputs against the demonstrations, and the state
   weights ``h_t`` over time (seed 001 Fig. 5-8).
+* :func:`loss_curves`: training and validation losses per epoch of several runs (seed 003 training).
+* :func:`parity`: predicted against reference M, D, K (seed 003 Fig. 11-14).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["dmp_reproduction", "gmm_ellipses", "hsmm_states", "save", "pyplot"]
+__all__ = ["dmp_reproduction", "gmm_ellipses", "hsmm_states", "loss_curves", "parity", "save", "pyplot"]
 
 
 def pyplot():
@@ -152,5 +154,54 @@ def admittance_tracking(t, reference, runs: dict, *, demo=None, axes_idx=(0, 2),
     axes[1, 0].legend(fontsize=7)
     fig.tight_layout()
     if path:
+        save(fig, path)
+    return fig
+
+
+def loss_curves(histories: dict, *, path=None):
+    """One panel per run: train and validation total loss (eq. 6, log scale) per epoch, the physics part
+    and lambda. ``histories``: name -> the ``history`` dict of :class:`jaxskill.pinn.training.TrainResult`."""
+    plt = pyplot()
+    n = len(histories)
+    cols = min(n, 3)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
+    for ax, (name, h) in zip(axes.ravel(), histories.items()):
+        ep = np.arange(1, len(h["train_total"]) + 1)
+        ax.semilogy(ep, h["train_total"], label="train")
+        ax.semilogy(ep, h["val_total"], label="validation")
+        if max(h["lam"], default=0.0) > 0:
+            ax.semilogy(ep, h["val_phys"], ":", label="validation physics (eq. 8)")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("epoch")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    fig.tight_layout()
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+def parity(pred, target, *, names=("M (kg)", "D (N·s/m)", "K (N/m)"), title: str = "", path=None):
+    """Predicted ``(N, 3)`` against reference ``(N, 3)`` impedance, one panel per parameter, with R^2."""
+    plt = pyplot()
+    pred, target = np.asarray(pred), np.asarray(target)
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6))
+    for i, ax in enumerate(axes):
+        t, p = target[:, i], pred[:, i]
+        r2 = 1.0 - np.sum((p - t) ** 2) / np.sum((t - t.mean()) ** 2)
+        ax.scatter(t, p, s=4, alpha=0.4)
+        lo, hi = float(min(t.min(), p.min())), float(max(t.max(), p.max()))
+        ax.plot([lo, hi], [lo, hi], "k--", lw=1)
+        ax.set_xlabel(f"reference {names[i]}")
+        ax.set_ylabel(f"predicted {names[i]}")
+        ax.set_title(f"R² = {r2:.3f}", fontsize=9)
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    if path is not None:
         save(fig, path)
     return fig

@@ -35,6 +35,21 @@ def test_force_pulses_follow_the_thesis():
         assert np.all(sig[o + 80:o + 4000] == 0)
 
 
+def test_force_pulses_count_and_axes_for_dynamic_trials():
+    s = P.force_pulse_schedule(jax.random.PRNGKey(3), 90.0, 1000.0, lead_in=2.0, min_gap=4.0, jitter=0.9,
+                               max_pulses=18, axes=(1, 2))
+    assert s.onset.shape == (18,) and bool(np.all(np.asarray(s.valid)))
+    axis, sign = np.asarray(s.axis), np.asarray(s.sign)
+    assert set(axis) == {1, 2}
+    counts = np.bincount((axis - 1) * 2 + (sign < 0), minlength=4)
+    assert counts.min() >= 4 and counts.sum() == 18  # balanced over the four perpendicular directions
+    assert np.all(np.asarray(s.signal)[:, 0] == 0)  # nothing along the motion axis
+    with pytest.raises(ValueError, match="axes"):
+        P.force_pulse_schedule(jax.random.PRNGKey(0), 10.0, axes=(0, 3))
+    with pytest.raises(ValueError, match="max_pulses"):
+        P.force_pulse_schedule(jax.random.PRNGKey(0), 10.0, max_pulses=0)
+
+
 def test_schedules_vmap():
     keys = jax.random.split(jax.random.PRNGKey(2), 4)
     out = jax.vmap(lambda k: P.sin2_schedule(k, 6.0).signal)(keys)
