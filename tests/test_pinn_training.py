@@ -1,0 +1,148 @@
+"""Seed 003's window dataset from synthetic subjects, training with early stopping, orbax checkpoints."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxskill import checkpoint, human, perturb
+from jaxskill.pinn import dataset as D
+from jaxskill.pinn import training as T
+
+SMALL = D.Protocol(poses=(0,), reps_low=2, reps_high=1, reps_dynamic=1, duration=30.0, pulses=6)
+
+
+@pytest.fixture(scope="module")
+def windows():
+    subjects = human.sample_population(jax.random.PRNGKey(0), 2, n_channels=7)
+    return D.make_dataset(jax.random.PRNGKey(1), subjects, SMALL, progress=False)
+
+
+def test_dataset_follows_the_protocol(windows):
+    ws = windows
+    assert len(ws) == 2 * (3 + 1) * 6 and ws.x.shape[1:] == (49, 37)
+    assert np.isfinite(ws.x).all()
+    np.testing.assert_array_equal(np.bincount(ws.subject), [24, 24])
+    assert ws.high.sum() == 2 * 6 and ws.dynamic.sum() == 2 * 6
+    assert set(ws.axis[ws.dynamic]) <= {1, 2}  # dynamic trials: pulses perpendicular to the motion along x
+    assert (ws.pose[ws.dynamic] == -1).all() and (ws.pose[~ws.dynamic] == 0).all()
+    # axis channels: the signed one-hot direction, constant over the window
+    ax = ws.x[:, :, 22:25]
+    np.testing.assert_array_equal(np.abs(ax[:, 0]).argmax(1), ws.axis)
+    assert (ax == ax[:, :1]).all()
+    # the projected force along the axis is the motion channels' force projected by the same direction
+    f3 = ws.x[:, :, 34:37]
+    np.testing.assert_allclose(np.einsum("ntd,nd->nt", f3, ax[:, 0]), ws.force, atol=1e-4)
+    # co-contraction: high trials above the thesis's split at C = 0.1, and their K larger
+    assert ws.cocontraction[ws.high].min() > 0.1 > ws.cocontraction[~ws.high].max()
+    # ground truth is the subject's directional impedance, positive; the OLS estimate tracks it
+    assert (ws.target_true > 0).all()
+    ok = ws.qc
+    assert ok.mean() > 0.8
+    r = np.corrcoef(np.log(ws.target_ols[ok, 2]), np.log(ws.target_true[ok, 2]))[0, 1]
+    assert r > 0.8, r
+    assert np.median(np.abs(ws.target_ols[ok, 2] / ws.target_true[ok, 2] - 1)) < 0.4
+
+
+def test_dynamic_trial_follows_the_path_and_keeps_the_physics():
+    """Without pulses, tremor or noise the hand follows the path exactly; the force along the motion is
+    what the robot's spring, damper and handle mass take, and the joint angles reach the path."""
+    arm = human.default_subject(7)
+    arm = dataclasses.replace(arm, tremor_force=jnp.asarray(0.0), activation_jitter=jnp.asarray(0.0))
+    fs, n = 1000.0, 4000
+    t = jnp.arange(n) / fs
+    path = jnp.stack([0.05 * (1 - jnp.cos(2 * jnp.pi * t / 2.0)), 0 * t, 0 * t], 1)
+    sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), n / fs, fs, magnitude=1e-9, lead_in=1.0)
+    q = jnp.asarray(human.POSES_SRIVASTAVA2025[0])
+    noise = human.SensorNoise(force=0.0, force_offset=0.0, position=0.0)
+    rec = human.simulate_perturbation_trial(jax.random.PRNGKey(1), arm, q, 0.05, sched, path=path, noise=noise)
+    np.testing.assert_allclose(rec.position, path, atol=1e-6)
+    rig = human.RobotRig()
+    d_s = 2 * rig.damping_ratio * np.sqrt(rig.impedance_stiffness * rig.mass)
+    v = np.gradient(np.asarray(path), 1 / fs, axis=0)
+    a = np.gradient(v, 1 / fs, axis=0)
+    want = -rig.impedance_stiffness * np.asarray(path) - d_s * v - rig.mass * a
+    np.testing.assert_allclose(rec.force[50:-50], want[50:-50], atol=1e-3)
+    fk = jax.vmap(lambda qq: human.forward_kinematics(arm, qq))(rec.joint_angles[::200]) - human.forward_kinematics(arm, q)
+    np.testing.assert_allclose(fk, path[::200], atol=2e-4)
+    # the closed-form slope of the impedance in c is the autodiff one
+    d = human.impedance_slope(arm, q, 0.2)
+    ref = jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c))(jnp.asarray(0.2))
+    np.testing.assert_allclose(d.K, ref.K, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(d.B, ref.B, rtol=1e-4, atol=1e-4)
+
+
+def test_dataset_round_trip_and_errors(windows, tmp_path):
+    path = D.save(windows, tmp_path / "w.npz")
+    back = D.load(path)
+    for f in dataclasses.fields(D.WindowSet):
+        np.testing.assert_array_equal(getattr(back, f.name), getattr(windows, f.name))
+    with pytest.raises(FileNotFoundError):
+        D.load(tmp_path / "missing.npz")
+    with pytest.raises(ValueError, match="too short"):
+        D.Protocol(duration=20.0)
+    with pytest.raises(ValueError, match="7 sEMG channels"):
+        D.make_dataset(jax.random.PRNGKey(0), human.sample_population(jax.random.PRNGKey(0), 1), SMALL)
+    with pytest.raises(ValueError, match="unknown channel group"):
+        D.channel_indices(["emg", "eeg"])
+
+
+def _split(ws):
+    idx = np.random.default_rng(0).permutation(len(ws))
+    return ws.select(idx[:36]), ws.select(idx[36:])
+
+
+def test_fit_learns_checkpoints_and_resumes(windows, tmp_path):
+    train, val = _split(windows)
+    cfg = T.TrainConfig(kind="pinn", lam_max=0.4, batch_size=16, max_epochs=6, patience=6, warmup_epochs=2)
+    full = T.fit(train, val, cfg, progress=False)
+    h = full.history
+    assert len(h["train_total"]) == 6 and full.epochs == 6
+    assert h["train_data"][-1] < h["train_data"][0]  # the data loss falls (the total grows with lambda)
+    assert h["lam"][0] < h["lam"][-1] == pytest.approx(0.4)  # cosine warm-up of lambda
+    # interrupted after 3 epochs, then resumed: continues from the saved step, and ends where the full run did
+    ckpt = tmp_path / "ckpt"
+    part = T.fit(train, val, cfg, checkpoint_dir=ckpt, progress=False, max_epochs_this_call=3)
+    assert part.epochs == 3 and checkpoint.latest_step(ckpt) == 2
+    resumed = T.fit(train, val, cfg, checkpoint_dir=ckpt, progress=False)
+    assert resumed.epochs == 6 and len(resumed.history["train_total"]) == 6
+    np.testing.assert_allclose(resumed.history["val_total"], h["val_total"], rtol=1e-5)
+    pred = T.predict(resumed.model, resumed.state, resumed.norm, val.x)
+    np.testing.assert_allclose(pred, T.predict(full.model, full.state, full.norm, val.x), rtol=1e-5)
+    # a checkpoint of another architecture is refused, naming what differs
+    with pytest.raises(ValueError, match="architecture"):
+        T.fit(train, val, dataclasses.replace(cfg, kind="mlp"), checkpoint_dir=ckpt, progress=False)
+    # the estimator round-trips bit-exactly through save / load
+    T.save_estimator(tmp_path / "est", resumed, cfg)
+    model, state, norm, meta = T.load_estimator(tmp_path / "est")
+    np.testing.assert_array_equal(T.predict(model, state, norm, val.x), pred)
+    assert meta["architecture"] == "TCNPINN"
+
+
+def test_fit_mlp_and_ablation_inputs(windows):
+    train, val = _split(windows)
+    cfg = T.TrainConfig(kind="mlp", groups=("emg", "axis"), lam_max=0.0, batch_size=16, max_epochs=2)
+    res = T.fit(train, val, cfg, progress=False)
+    assert res.norm.channels == tuple(range(7)) + (22, 23, 24)
+    m, pred = T.evaluate(res.model, res.state, res.norm, val, "true")
+    assert pred.shape == (len(val), 3) and np.isfinite(np.asarray(m.r2)).all()
+    # axis channels are left raw by the normalization
+    np.testing.assert_array_equal(np.asarray(res.norm.mean)[-3:], 0.0)
+    np.testing.assert_array_equal(np.asarray(res.norm.std)[-3:], 1.0)
+
+
+def test_bad_training_input_is_named(windows):
+    train, val = _split(windows)
+    bad = dataclasses.replace(train, x=train.x.copy())
+    bad.x[3, 5, 0] = np.nan
+    with pytest.raises(ValueError, match=r"train.x has non-finite values .* \[3\]"):
+        T.fit(bad, val, T.TrainConfig(batch_size=16, max_epochs=1), progress=False)
+    short = dataclasses.replace(train, x=train.x[:, :40])
+    with pytest.raises(ValueError, match=r"\(N, 49, 37\)"):
+        T.fit(short, val, T.TrainConfig(batch_size=16, max_epochs=1), progress=False)
+    with pytest.raises(ValueError, match="fewer than one batch"):
+        T.fit(train.select(np.arange(8)), val, T.TrainConfig(batch_size=16), progress=False)
+    with pytest.raises(ValueError, match="targets"):
+        T.TrainConfig(targets="measured")
