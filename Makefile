@@ -40,6 +40,7 @@ experiments: $(STAMP)
 	$(PY) experiments/wrist_tooling.py --out runs/wrist_tooling
 	$(PY) experiments/elastic_band.py --out runs/elastic_band
 	$(PY) experiments/hsmm_pushing.py --out runs/hsmm_pushing
+	$(PY) experiments/pinn_impedance.py --out runs/pinn_impedance
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check jaxskill tests experiments benchmarks

@@ -47,3 +47,24 @@ def test_hsmm_pushing_quick(tmp_path):
     assert c["condition 3"]["success_rate"] == 1.0
     assert c["condition 3"]["force_std_in_contact_N"] > c["condition 1"]["force_std_in_contact_N"]
     assert (tmp_path / "fig8_conditions.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_pinn_impedance_quick(tmp_path):
+    res = _load("pinn_impedance").main(["--quick", "--out", str(tmp_path)])
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert set(saved) == set(res["results"]) and len(saved) == 9  # 6 Table II + 3 Table III configurations
+    for r in saved.values():
+        for where in ("held_out_windows", "held_out_subjects"):
+            assert len(r[where]["r2"]) == 3 and r[where]["mean_nmae"] > 0
+    assert (tmp_path / "loss_curves.png").stat().st_size > 10_000
+    assert (tmp_path / "parity_pinn.png").stat().st_size > 10_000
+    assert "Table II analog" in (tmp_path / "tables.txt").read_text()
+    # the estimator it writes loads back
+    from jaxskill.pinn import training
+
+    model, state, norm, meta = training.load_estimator(tmp_path / "estimator")
+    assert meta["architecture"] == "TCNPINN"
+    # a second run finds every configuration done and only re-tabulates
+    again = _load("pinn_impedance").main(["--quick", "--out", str(tmp_path)])
+    assert again["results"].keys() == res["results"].keys()

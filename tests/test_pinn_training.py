@@ -65,7 +65,8 @@ def test_dynamic_trial_follows_the_path_and_keeps_the_physics():
     a = np.gradient(v, 1 / fs, axis=0)
     want = -rig.impedance_stiffness * np.asarray(path) - d_s * v - rig.mass * a
     np.testing.assert_allclose(rec.force[50:-50], want[50:-50], atol=1e-3)
-    fk = jax.vmap(lambda qq: human.forward_kinematics(arm, qq))(rec.joint_angles[::200]) - human.forward_kinematics(arm, q)
+    fk = jax.vmap(lambda qq: human.forward_kinematics(arm, qq))(rec.joint_angles[::200])
+    fk = fk - human.forward_kinematics(arm, q)
     np.testing.assert_allclose(fk, path[::200], atol=2e-4)
     # the closed-form slope of the impedance in c is the autodiff one
     d = human.impedance_slope(arm, q, 0.2)

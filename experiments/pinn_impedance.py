@@ -1,0 +1,217 @@
+"""Seed 003's impedance estimators on synthetic humans: the Table II and Table III analogs.
+
+Windows from a synthetic population by the thesis's protocol (6 static poses x low/high co-contraction x
+10/5 trials of 18 pulses, plus 5 dynamic trials; jaxskill.pinn.dataset), QC-gated. The training subjects'
+windows are split 80/10/10 (train / validation / held-out windows); further subjects are held out
+entirely. Table II: TCN-MLP, TCN-PINN (lambda = 0) and TCN-PINN (lambda = 0.4) trained on static trials
+and on static + dynamic trials; Table III: TCN-MLP on input subsets (static trials). Each configuration is
+trained on the true parameters and, for Table II, also on the OLS estimates the thesis used as targets;
+metrics (eq. 9-11) are against the same kind of target, on held-out windows and on held-out subjects.
+
+Every configuration is checkpointed (orbax) and recorded in OUT/results.json as it finishes, so an
+interrupted run picks up where it stopped. The full size trains 21 networks of up to 300 epochs: hours on a
+laptop CPU, minutes on a GPU; --quick is the CI size.
+
+    python experiments/pinn_impedance.py [--quick] [--subjects N] [--test-subjects M] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+from jaxskill._platform import use_fast_cpu_flags
+
+use_fast_cpu_flags()
+
+import jax  # noqa: E402
+import numpy as np
+
+# seed 003 Table II / III: (M nMAE, M R2, D nMAE, D R2, K nMAE, K R2, mean nMAE), one subject, OLS targets
+PAPER_TABLE2 = {
+    ("mlp", "static"): (0.380, 0.408, 0.355, 0.714, 0.339, 0.568, 0.358),
+    ("mlp", "all"): (0.368, 0.438, 0.369, 0.672, 0.379, 0.437, 0.372),
+    ("pinn0", "static"): (0.377, 0.410, 0.431, 0.444, 0.352, 0.495, 0.387),
+    ("pinn", "static"): (0.387, 0.419, 0.351, 0.636, 0.246, 0.807, 0.328),
+    ("pinn0", "all"): (0.388, 0.288, 0.444, 0.411, 0.377, 0.389, 0.403),
+    ("pinn", "all"): (0.378, 0.451, 0.346, 0.725, 0.261, 0.747, 0.328),
+}
+PAPER_TABLE3 = {
+    ("axis",): (0.572, -0.113, 0.621, 0.008, 0.560, -0.142, 0.584),
+    ("emg", "axis"): (0.428, 0.287, 0.499, 0.384, 0.443, 0.336, 0.456),
+    ("joints", "axis"): (0.344, 0.537, 0.358, 0.690, 0.413, 0.387, 0.372),
+    ("emg", "joints", "axis"): (0.380, 0.408, 0.355, 0.714, 0.339, 0.568, 0.358),
+}
+MODELS = {"mlp": ("TCN-MLP", "mlp", 0.0), "pinn0": ("TCN-PINN (lambda = 0)", "pinn", 0.0),
+          "pinn": ("TCN-PINN (lambda > 0)", "pinn", 0.4)}
+
+
+def configurations(targets, ablation: bool, **train):
+    """name -> (TrainConfig, data, table key)."""
+    from jaxskill.pinn.training import TrainConfig
+
+    out = {}
+    for tgt in targets:
+        for data in ("static", "all"):
+            for key, (_, kind, lam) in MODELS.items():
+                out[f"{key}-{data}-{tgt}"] = (TrainConfig(kind=kind, lam_max=lam, targets=tgt, **train), data,
+                                              ("II", key, data))
+    if ablation:
+        for groups in list(PAPER_TABLE3)[:-1]:  # the complete input set is Table II's first row
+            out[f"mlp-{'+'.join(groups)}-{targets[0]}"] = (
+                TrainConfig(kind="mlp", groups=groups, lam_max=0.0, targets=targets[0], **train), "static",
+                ("III", groups, "static"))
+    return out
+
+
+def build_windows(args, out: Path):
+    """All windows (cached in OUT/windows.npz with the arguments that made them)."""
+    from jaxskill import human
+    from jaxskill.pinn import dataset
+
+    spec = {"subjects": args.subjects, "test_subjects": args.test_subjects, "seed": args.seed,
+            "quick": args.quick}
+    cache, meta = out / "windows.npz", out / "windows.json"
+    if cache.is_file() and meta.is_file() and json.loads(meta.read_text()) == spec:
+        return dataset.load(cache)
+    proto = (dataset.Protocol(poses=(0, 3), reps_low=3, reps_high=2, reps_dynamic=2) if args.quick
+             else dataset.Protocol())
+    n = args.subjects + args.test_subjects
+    subjects = human.sample_population(jax.random.PRNGKey(args.seed), n, n_channels=dataset.N_EMG)
+    ws = dataset.make_dataset(jax.random.PRNGKey(args.seed + 1), subjects, proto)
+    dataset.save(ws, cache)
+    from jaxskill.io import atomic_write
+
+    atomic_write(meta, lambda tmp: Path(tmp).write_text(json.dumps(spec)))
+    return ws
+
+
+def splits(ws, n_train_subjects: int, seed: int):
+    """QC-passed windows -> train / val / held-out windows of the training subjects, held-out subjects."""
+    ok = ws.select(ws.qc)
+    inside = ok.select(ok.subject < n_train_subjects)
+    idx = np.random.default_rng(seed).permutation(len(inside))
+    a, b = int(0.8 * len(idx)), int(0.9 * len(idx))
+    return (inside.select(np.sort(idx[:a])), inside.select(np.sort(idx[a:b])), inside.select(np.sort(idx[b:])),
+            ok.select(ok.subject >= n_train_subjects))
+
+
+def _metrics_dict(m):
+    mae, nmae, r2 = (np.asarray(v, float) for v in (m.mae, m.nmae, m.r2))
+    return {"mae": mae.tolist(), "nmae": nmae.tolist(), "r2": r2.tolist(), "mean_nmae": float(nmae.mean())}
+
+
+def run(args):
+    from jaxskill import plot
+    from jaxskill.io import atomic_write
+    from jaxskill.pinn import training
+
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    ws = build_windows(args, out)
+    train, val, test_windows, test_subjects = splits(ws, args.subjects, args.seed)
+    results_file = out / "results.json"
+    results = json.loads(results_file.read_text()) if results_file.is_file() else {}
+    train_kw = dict(max_epochs=args.epochs, patience=args.patience, warmup_epochs=args.warmup, seed=args.seed)
+    configs = configurations(args.targets, not args.no_ablation, **train_kw)
+    histories, parity = {}, None
+    for name, (cfg, data, _) in configs.items():
+        if name in results:
+            continue
+        keep = (lambda s: s.select(~s.dynamic)) if data == "static" else (lambda s: s)  # noqa: E731
+        res = training.fit(keep(train), keep(val), cfg, checkpoint_dir=out / "checkpoints" / name)
+        m_win, _ = training.evaluate(res.model, res.state, res.norm, keep(test_windows), cfg.targets)
+        held = keep(test_subjects)
+        m_sub, pred = training.evaluate(res.model, res.state, res.norm, held, cfg.targets)
+        results[name] = {"config": dataclasses.asdict(cfg), "data": data, "epochs": res.epochs,
+                         "best_epoch": res.best_epoch, "seconds": res.seconds, "n_train": len(keep(train)),
+                         "held_out_windows": _metrics_dict(m_win), "held_out_subjects": _metrics_dict(m_sub),
+                         "history": res.history}
+        atomic_write(results_file, lambda tmp: Path(tmp).write_text(json.dumps(results, indent=1)))
+        if name == f"pinn-all-{args.targets[0]}":
+            training.save_estimator(out / "estimator", res, cfg, {"results": results[name]["held_out_subjects"]})
+            parity = (pred, held.targets(cfg.targets))
+    for name, r in results.items():
+        histories[name] = r["history"]
+    plot.loss_curves(histories, path=out / "loss_curves.png")
+    if parity is not None:
+        plot.parity(*parity, title="TCN-PINN (lambda > 0), static + dynamic, held-out subjects",
+                    path=out / "parity_pinn.png")
+    info = {"windows": len(ws), "qc_passed": int(ws.qc.sum()), "train": len(train), "val": len(val),
+            "held_out_windows": len(test_windows), "held_out_subject_windows": len(test_subjects),
+            "device": str(jax.devices()[0])}
+    return results, info
+
+
+def _row(label, vals):
+    return f"{label:<34}" + "".join(f"{v:>7.3f} /{w:>7.3f}" for v, w in zip(vals[0:6:2], vals[1:6:2])) + \
+        f"{vals[6]:>9.3f}"
+
+
+def _ours(r, where):
+    m = r[where]
+    return [x for i in range(3) for x in (m["nmae"][i], m["r2"][i])] + [m["mean_nmae"]]
+
+
+def tables(results, args):
+    head = f"{'':<34}{'M nMAE / R2':>16}{'D nMAE / R2':>16}{'K nMAE / R2':>16}{'mean':>9}"
+    lines = []
+    for tgt in args.targets:
+        lines += ["", f"Table II analog, targets = {tgt} parameters (thesis: one subject, OLS targets)", head]
+        for data in ("static", "all"):
+            for key, (label, _, _) in MODELS.items():
+                name = f"{key}-{data}-{tgt}"
+                d = "static" if data == "static" else "static+dynamic"
+                lines.append(_row(f"paper {label}, {d}", PAPER_TABLE2[(key, data)]))
+                if name in results:
+                    lines.append(_row("  ours, held-out windows", _ours(results[name], "held_out_windows")))
+                    lines.append(_row("  ours, held-out subjects", _ours(results[name], "held_out_subjects")))
+    if not args.no_ablation:
+        lines += ["", f"Table III analog, TCN-MLP on static trials, targets = {args.targets[0]}", head]
+        for groups, paper in PAPER_TABLE3.items():
+            name = (f"mlp-static-{args.targets[0]}" if len(groups) == 3
+                    else f"mlp-{'+'.join(groups)}-{args.targets[0]}")
+            lines.append(_row(f"paper {' + '.join(groups)}", paper))
+            if name in results:
+                lines.append(_row("  ours, held-out subjects", _ours(results[name], "held_out_subjects")))
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true",
+                        help="CI size: 3 + 1 subjects, 2 poses x 5 trials + 2 dynamic, 6 epochs, true targets only")
+    parser.add_argument("--subjects", type=int, default=None, help="training subjects (default 8; quick 3)")
+    parser.add_argument("--test-subjects", type=int, default=None, help="held-out subjects (default 4; quick 1)")
+    parser.add_argument("--epochs", type=int, default=None, help="maximum epochs (default 300; quick 6)")
+    parser.add_argument("--patience", type=int, default=30, help="early-stopping patience in epochs")
+    parser.add_argument("--targets", nargs="+", choices=("true", "ols"), default=None,
+                        help="targets to train on (default: true ols; quick: true)")
+    parser.add_argument("--no-ablation", action="store_true", help="skip the Table III input ablations")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("runs/pinn_impedance"), help="output folder")
+    args = parser.parse_args(argv)
+    args.subjects = args.subjects or (3 if args.quick else 8)
+    args.test_subjects = args.test_subjects or (1 if args.quick else 4)
+    args.epochs = args.epochs or (6 if args.quick else 300)
+    args.warmup = max(1, args.epochs // 10) if args.quick else 30
+    args.targets = args.targets or (["true"] if args.quick else ["true", "ols"])
+    from jaxskill.io import atomic_write
+
+    t0 = time.perf_counter()
+    results, info = run(args)
+    text = tables(results, args)
+    summary = (f"{info['windows']} windows ({info['qc_passed']} pass QC); train {info['train']}, val {info['val']}, "
+               f"held-out windows {info['held_out_windows']}, held-out subjects' windows "
+               f"{info['held_out_subject_windows']}; {info['device']}; {time.perf_counter() - t0:.0f} s")
+    print(summary)
+    print(text)
+    atomic_write(args.out / "tables.txt", lambda tmp: Path(tmp).write_text(summary + "\n" + text + "\n"))
+    return {"results": results, "info": info}
+
+
+if __name__ == "__main__":
+    main()
