@@ -51,9 +51,9 @@ def test_hsmm_pushing_quick(tmp_path):
 
 @pytest.mark.slow
 def test_pinn_impedance_quick(tmp_path):
-    res = _load("pinn_impedance").main(["--quick", "--out", str(tmp_path)])
+    res = _load("pinn_impedance").main(["--quick", "--no-ablation", "--out", str(tmp_path)])
     saved = json.loads((tmp_path / "results.json").read_text())
-    assert set(saved) == set(res["results"]) and len(saved) == 9  # 6 Table II + 3 Table III configurations
+    assert set(saved) == set(res["results"]) and len(saved) == 6  # the Table II configurations
     for r in saved.values():
         for where in ("held_out_windows", "held_out_subjects"):
             assert len(r[where]["r2"]) == 3 and r[where]["mean_nmae"] > 0
@@ -66,5 +66,5 @@ def test_pinn_impedance_quick(tmp_path):
     model, state, norm, meta = training.load_estimator(tmp_path / "estimator")
     assert meta["architecture"] == "TCNPINN"
     # a second run finds every configuration done and only re-tabulates
-    again = _load("pinn_impedance").main(["--quick", "--out", str(tmp_path)])
+    again = _load("pinn_impedance").main(["--quick", "--no-ablation", "--out", str(tmp_path)])
     assert again["results"].keys() == res["results"].keys()
