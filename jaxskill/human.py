@@ -544,10 +544,9 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
     k_act, k_trem, k_emg, k_fn, k_xn, k_off = jax.random.split(key, 6)
 
     imp = endpoint_impedance(arm, q, cocontraction)
-    d_imp = impedance_slope(arm, q, jnp.asarray(cocontraction, dtype))
-    m_total = imp.M + rig.mass * jnp.eye(3, dtype=dtype)
     if path is None:
-        m_inv = jnp.linalg.inv(m_total)
+        d_imp = impedance_slope(arm, q, jnp.asarray(cocontraction, dtype))
+        m_inv = jnp.linalg.inv(imp.M + rig.mass * jnp.eye(3, dtype=dtype))
 
         per_step = None  # static posture: constant M^-1, B, K and their slopes in the co-contraction
         constant = (m_inv, imp.B, imp.K, d_imp.B, d_imp.K)
