@@ -8,11 +8,13 @@ and on static + dynamic trials; Table III: TCN-MLP on input subsets (static tria
 trained on the true parameters and, for Table II, also on the OLS estimates the thesis used as targets;
 metrics (eq. 9-11) are against the same kind of target, on held-out windows and on held-out subjects.
 
-Every configuration is checkpointed (orbax) and recorded in OUT/results.json as it finishes, so an
-interrupted run picks up where it stopped. The full size trains 21 networks of up to 300 epochs: hours on a
-laptop CPU, minutes on a GPU; --quick is the CI size.
+Every configuration is checkpointed (orbax) and recorded in OUT/results/<name>.json as it finishes, so an
+interrupted run picks up where it stopped; OUT/results.json collects them with the run's sizes. The full
+size trains 15 networks of up to 300 epochs: hours on a laptop CPU, minutes on a GPU; --quick is the CI
+size. With --jobs N, N worker processes make the windows (subjects shared out), then train N
+configurations at once.
 
-    python experiments/pinn_impedance.py [--quick] [--subjects N] [--test-subjects M] [--out DIR]
+    python experiments/pinn_impedance.py [--quick] [--subjects N] [--test-subjects M] [--jobs N] [--out DIR]
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import sys
 import time
 from pathlib import Path
 
@@ -50,26 +54,51 @@ MODELS = {"mlp": ("TCN-MLP", "mlp", 0.0), "pinn0": ("TCN-PINN (lambda = 0)", "pi
 
 
 def configurations(targets, ablation: bool, **train):
-    """name -> (TrainConfig, data, table key)."""
+    """name -> (TrainConfig, data, table key), in the order they are trained: Table II on the first target
+    kind (static + dynamic first, so the headline comparison is done first), the Table III ablations, then
+    Table II on the other target kinds."""
     from jaxskill.pinn.training import TrainConfig
 
-    out = {}
-    for tgt in targets:
-        for data in ("static", "all"):
-            for key, (_, kind, lam) in MODELS.items():
-                out[f"{key}-{data}-{tgt}"] = (TrainConfig(kind=kind, lam_max=lam, targets=tgt, **train), data,
-                                              ("II", key, data))
+    def table2(tgt):
+        return {f"{key}-{data}-{tgt}": (TrainConfig(kind=kind, lam_max=lam, targets=tgt, **train), data,
+                                        ("II", key, data))
+                for data in ("all", "static") for key, (_, kind, lam) in reversed(list(MODELS.items()))}
+
+    out = table2(targets[0])
     if ablation:
         for groups in list(PAPER_TABLE3)[:-1]:  # the complete input set is Table II's first row
             out[f"mlp-{'+'.join(groups)}-{targets[0]}"] = (
                 TrainConfig(kind="mlp", groups=groups, lam_max=0.0, targets=targets[0], **train), "static",
                 ("III", groups, "static"))
+    for tgt in targets[1:]:
+        out.update(table2(tgt))
     return out
 
 
-def build_windows(args, out: Path):
-    """All windows (cached in OUT/windows.npz with the arguments that made them)."""
+def _population(args):
     from jaxskill import human
+    from jaxskill.pinn import dataset
+
+    proto = (dataset.Protocol(poses=(0, 3), reps_low=3, reps_high=2, reps_dynamic=2) if args.quick
+             else dataset.Protocol())
+    subjects = human.sample_population(jax.random.PRNGKey(args.seed), args.subjects + args.test_subjects,
+                                       n_channels=dataset.N_EMG)
+    return subjects, proto
+
+
+def _make_windows(args, first: int, stop: int, path: Path):
+    """Windows of subjects ``first .. stop - 1`` into ``path`` (a worker's share of the population)."""
+    from jaxskill.pinn import dataset
+
+    subjects, proto = _population(args)
+    part = jax.tree.map(lambda a: a[first:stop], subjects)
+    dataset.save(dataset.make_dataset(jax.random.PRNGKey(args.seed + 1), part, proto, first_subject=first), path)
+
+
+def build_windows(args, out: Path):
+    """All windows (cached in OUT/windows.npz with the arguments that made them); with ``--jobs N`` the
+    subjects are shared out to N worker processes (windows are keyed by subject id, so the set is the same)."""
+    from jaxskill.io import atomic_write
     from jaxskill.pinn import dataset
 
     spec = {"subjects": args.subjects, "test_subjects": args.test_subjects, "seed": args.seed,
@@ -77,16 +106,21 @@ def build_windows(args, out: Path):
     cache, meta = out / "windows.npz", out / "windows.json"
     if cache.is_file() and meta.is_file() and json.loads(meta.read_text()) == spec:
         return dataset.load(cache)
-    proto = (dataset.Protocol(poses=(0, 3), reps_low=3, reps_high=2, reps_dynamic=2) if args.quick
-             else dataset.Protocol())
     n = args.subjects + args.test_subjects
-    subjects = human.sample_population(jax.random.PRNGKey(args.seed), n, n_channels=dataset.N_EMG)
-    ws = dataset.make_dataset(jax.random.PRNGKey(args.seed + 1), subjects, proto)
-    dataset.save(ws, cache)
-    from jaxskill.io import atomic_write
-
+    jobs = max(1, min(args.jobs, n))
+    if jobs == 1:
+        _make_windows(args, 0, n, cache)
+    else:
+        bounds = np.linspace(0, n, jobs + 1).round().astype(int)
+        parts = [out / f"windows-{a}-{b}.npz" for a, b in zip(bounds[:-1], bounds[1:])]
+        env = dict(os.environ, **({"JAX_PLATFORMS": "cpu"} if args.windows_on_cpu else {}))
+        _run_workers([[*_common_args(args), "--windows-worker", str(a), str(b), str(path)]
+                      for a, b, path in zip(bounds[:-1], bounds[1:], parts)], jobs, env, "windows")
+        dataset.save(dataset.concatenate([dataset.load(p) for p in parts]), cache)
+        for p in parts:
+            p.unlink()
     atomic_write(meta, lambda tmp: Path(tmp).write_text(json.dumps(spec)))
-    return ws
+    return dataset.load(cache)
 
 
 def splits(ws, n_train_subjects: int, seed: int):
@@ -104,42 +138,109 @@ def _metrics_dict(m):
     return {"mae": mae.tolist(), "nmae": nmae.tolist(), "r2": r2.tolist(), "mean_nmae": float(nmae.mean())}
 
 
+def _keep(data):
+    return (lambda s: s.select(~s.dynamic)) if data == "static" else (lambda s: s)
+
+
+def train_one(args, name, cfg, data, sets, out: Path):
+    """Train one configuration, evaluate it and write OUT/results/<name>.json (atomically)."""
+    from jaxskill.io import atomic_write
+    from jaxskill.pinn import training
+
+    train, val, test_windows, test_subjects = (_keep(data)(s) for s in sets)
+    res = training.fit(train, val, cfg, checkpoint_dir=out / "checkpoints" / name,
+                       checkpoint_every=args.checkpoint_every)
+    m_win, _ = training.evaluate(res.model, res.state, res.norm, test_windows, cfg.targets)
+    m_sub, _ = training.evaluate(res.model, res.state, res.norm, test_subjects, cfg.targets)
+    result = {"config": dataclasses.asdict(cfg), "data": data, "epochs": res.epochs, "best_epoch": res.best_epoch,
+              "seconds": res.seconds, "n_train": len(train), "device": str(jax.devices()[0]),
+              "held_out_windows": _metrics_dict(m_win), "held_out_subjects": _metrics_dict(m_sub),
+              "history": res.history}
+    if name == f"pinn-all-{args.targets[0]}":
+        training.save_estimator(out / "estimator", res, cfg, {"results": result["held_out_subjects"]})
+    path = out / "results" / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(result, indent=1)))
+    return result
+
+
+def _read_results(out: Path) -> dict:
+    return {p.stem: json.loads(p.read_text()) for p in sorted((out / "results").glob("*.json"))}
+
+
+def _common_args(args):
+    return [sys.executable, str(Path(__file__).resolve()), "--out", str(args.out), "--subjects", str(args.subjects),
+            "--test-subjects", str(args.test_subjects), "--epochs", str(args.epochs), "--patience",
+            str(args.patience), "--seed", str(args.seed), "--checkpoint-every", str(args.checkpoint_every),
+            "--targets", *args.targets, *(["--quick"] if args.quick else []),
+            *(["--no-ablation"] if args.no_ablation else [])]
+
+
+def _run_workers(commands, jobs: int, env, what: str):
+    """Run worker processes, ``jobs`` at a time; each one's output goes to OUT/logs; a failure is an error."""
+    import subprocess
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tqdm.auto import tqdm
+
+    logs = Path(commands[0][commands[0].index("--out") + 1]) / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+
+    def one(i_cmd):
+        i, cmd = i_cmd
+        log = logs / f"{what}-{i}.log"
+        with open(log, "w") as f:
+            rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env).returncode
+        return rc, log
+
+    failed = []
+    with ThreadPoolExecutor(jobs) as pool, tqdm(total=len(commands), desc=f"{what} workers") as bar:
+        for rc, log in pool.map(one, enumerate(commands)):
+            bar.update(1)
+            if rc:
+                failed.append(str(log))
+    if failed:
+        raise RuntimeError(f"{len(failed)} {what} worker(s) failed; see {', '.join(failed)}.")
+
+
 def run(args):
     from jaxskill import plot
-    from jaxskill.io import atomic_write
     from jaxskill.pinn import training
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     ws = build_windows(args, out)
-    train, val, test_windows, test_subjects = splits(ws, args.subjects, args.seed)
-    results_file = out / "results.json"
-    results = json.loads(results_file.read_text()) if results_file.is_file() else {}
+    sets = splits(ws, args.subjects, args.seed)
     train_kw = dict(max_epochs=args.epochs, patience=args.patience, warmup_epochs=args.warmup, seed=args.seed)
     configs = configurations(args.targets, not args.no_ablation, **train_kw)
-    histories, parity = {}, None
-    for name, (cfg, data, _) in configs.items():
-        if name in results:
-            continue
-        keep = (lambda s: s.select(~s.dynamic)) if data == "static" else (lambda s: s)  # noqa: E731
-        res = training.fit(keep(train), keep(val), cfg, checkpoint_dir=out / "checkpoints" / name)
-        m_win, _ = training.evaluate(res.model, res.state, res.norm, keep(test_windows), cfg.targets)
-        held = keep(test_subjects)
-        m_sub, pred = training.evaluate(res.model, res.state, res.norm, held, cfg.targets)
-        results[name] = {"config": dataclasses.asdict(cfg), "data": data, "epochs": res.epochs,
-                         "best_epoch": res.best_epoch, "seconds": res.seconds, "n_train": len(keep(train)),
-                         "held_out_windows": _metrics_dict(m_win), "held_out_subjects": _metrics_dict(m_sub),
-                         "history": res.history}
-        atomic_write(results_file, lambda tmp: Path(tmp).write_text(json.dumps(results, indent=1)))
-        if name == f"pinn-all-{args.targets[0]}":
-            training.save_estimator(out / "estimator", res, cfg, {"results": results[name]["held_out_subjects"]})
-            parity = (pred, held.targets(cfg.targets))
-    for name, r in results.items():
-        histories[name] = r["history"]
-    plot.loss_curves(histories, path=out / "loss_curves.png")
-    if parity is not None:
-        plot.parity(*parity, title="TCN-PINN (lambda > 0), static + dynamic, held-out subjects",
-                    path=out / "parity_pinn.png")
+    if args.configs:
+        unknown = sorted(set(args.configs) - set(configs))
+        if unknown:
+            raise SystemExit(f"unknown configuration(s) {unknown}; known: {list(configs)}")
+        configs = {k: v for k, v in configs.items() if k in args.configs}
+    todo = [name for name in configs if name not in _read_results(out)]
+    if args.jobs > 1 and len(todo) > 1:
+        # one process per configuration, several at once: the small networks leave a GPU (or the cores) idle
+        env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false",
+                   XLA_PYTHON_CLIENT_MEM_FRACTION=f"{0.9 / args.jobs:.3f}")
+        _run_workers([[*_common_args(args), "--configs", name, "--worker"] for name in todo], args.jobs, env,
+                     "training")
+    else:
+        for name in todo:
+            cfg, data, _ = configs[name]
+            train_one(args, name, cfg, data, sets, out)
+    if args.worker:
+        return None, None
+    results = {k: v for k, v in _read_results(out).items() if k in configs}
+    plot.loss_curves({k: r["history"] for k, r in results.items()}, path=out / "loss_curves.png")
+    estimator = out / "estimator"
+    if estimator.is_dir():
+        model, state, norm, meta = training.load_estimator(estimator)
+        held = sets[3]
+        pred = training.predict(model, state, norm, held.x)
+        plot.parity(pred, held.targets(meta["config"]["targets"]),
+                    title="TCN-PINN (lambda > 0), static + dynamic, held-out subjects", path=out / "parity_pinn.png")
+    train, val, test_windows, test_subjects = sets
     info = {"windows": len(ws), "qc_passed": int(ws.qc.sum()), "train": len(train), "val": len(val),
             "held_out_windows": len(test_windows), "held_out_subject_windows": len(test_subjects),
             "device": str(jax.devices()[0])}
@@ -193,6 +294,16 @@ def main(argv=None):
     parser.add_argument("--no-ablation", action="store_true", help="skip the Table III input ablations")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/pinn_impedance"), help="output folder")
+    parser.add_argument("--configs", nargs="+", default=None, metavar="NAME",
+                        help="train only these configurations (e.g. pinn-all-true mlp-static-ols)")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="worker processes: windows made N subjects at a time, N configurations trained at once "
+                             "(they share the GPU or the cores)")
+    parser.add_argument("--windows-on-cpu", action="store_true",
+                        help="make the windows on the CPU even where there is a GPU (with --jobs > 1)")
+    parser.add_argument("--checkpoint-every", type=int, default=5, help="epochs between checkpoints")
+    parser.add_argument("--windows-worker", nargs=3, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     args.subjects = args.subjects or (3 if args.quick else 8)
     args.test_subjects = args.test_subjects or (1 if args.quick else 4)
@@ -201,8 +312,14 @@ def main(argv=None):
     args.targets = args.targets or (["true"] if args.quick else ["true", "ols"])
     from jaxskill.io import atomic_write
 
+    if args.windows_worker:
+        first, stop, path = args.windows_worker
+        _make_windows(args, int(first), int(stop), Path(path))
+        return None
     t0 = time.perf_counter()
     results, info = run(args)
+    if args.worker:
+        return None
     text = tables(results, args)
     summary = (f"{info['windows']} windows ({info['qc_passed']} pass QC); train {info['train']}, val {info['val']}, "
                f"held-out windows {info['held_out_windows']}, held-out subjects' windows "
@@ -210,6 +327,8 @@ def main(argv=None):
     print(summary)
     print(text)
     atomic_write(args.out / "tables.txt", lambda tmp: Path(tmp).write_text(summary + "\n" + text + "\n"))
+    atomic_write(args.out / "results.json",
+                 lambda tmp: Path(tmp).write_text(json.dumps({"info": info, "results": results}, indent=1)))
     return {"results": results, "info": info}
 
 

@@ -3,8 +3,9 @@
 Subcommands:
     simulate   write a synthetic perturbation recording (.npz or .csv) of the built-in or a sampled human
     identify   identify per-axis endpoint impedance from a recording; writes a per-window CSV table
+    train-pinn train a TCN-PINN or TCN-MLP impedance estimator (seed 003) on windows; writes an orbax estimator
 
-More subcommands (pipeline, fit-dmp, train-pinn, tune) arrive with the issues that build them.
+More subcommands (pipeline, fit-dmp, tune) arrive with the issues that build them.
 """
 
 from __future__ import annotations
@@ -80,6 +81,53 @@ def _identify(args) -> int:
     return 0
 
 
+def _train_pinn(args) -> int:
+    import dataclasses
+    import json
+
+    import jax
+    import numpy as np
+
+    from jaxskill import human, io, plot
+    from jaxskill.pinn import dataset, training
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.windows is not None:
+        ws = dataset.load(args.windows)
+    else:
+        proto = dataset.Protocol(poses=(0, 3), reps_low=3, reps_high=2, reps_dynamic=2) if args.small \
+            else dataset.Protocol()
+        subjects = human.sample_population(jax.random.PRNGKey(args.seed), args.subjects, n_channels=dataset.N_EMG)
+        ws = dataset.make_dataset(jax.random.PRNGKey(args.seed + 1), subjects, proto)
+        dataset.save(ws, out / "windows.npz")
+    if not args.dynamic:
+        ws = ws.select(~ws.dynamic)
+    ok = ws.select(ws.qc)
+    print(f"{len(ws)} windows, {len(ok)} pass QC ({len(ws) - len(ok)} flagged and left out)")
+    idx = np.random.default_rng(args.seed).permutation(len(ok))
+    a, b = int(0.8 * len(idx)), int(0.9 * len(idx))
+    train, val, test = (ok.select(np.sort(idx[s])) for s in (slice(0, a), slice(a, b), slice(b, None)))
+    cfg = training.TrainConfig(kind=args.kind, lam_max=args.lam if args.kind == "pinn" else 0.0,
+                               targets=args.targets, max_epochs=args.epochs, patience=args.patience,
+                               warmup_epochs=min(30, max(1, args.epochs // 10)), batch_size=args.batch_size,
+                               seed=args.seed)
+    res = training.fit(train, val, cfg, checkpoint_dir=out / "checkpoints")
+    m, _ = training.evaluate(res.model, res.state, res.norm, test, cfg.targets)
+    scores = {"mae": np.asarray(m.mae).tolist(), "nmae": np.asarray(m.nmae).tolist(), "r2": np.asarray(m.r2).tolist()}
+    training.save_estimator(out / "estimator", res, cfg, {"held_out_windows": scores})
+    plot.loss_curves({f"{cfg.kind} lam={cfg.lam_max:g}": res.history}, path=out / "loss_curves.png")
+    summary = {"config": dataclasses.asdict(cfg), "epochs": res.epochs, "best_epoch": res.best_epoch,
+               "train": len(train), "val": len(val), "held_out_windows": len(test), "metrics": scores}
+    io.atomic_write(out / "metrics.json", lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=1)))
+    print(f"{cfg.kind} (lambda {cfg.lam_max:g}), {cfg.targets} targets: {res.epochs} epochs, best {res.best_epoch}")
+    print(f"{'':>4} {'MAE':>9} {'nMAE':>7} {'R2':>7}   (held-out windows, {len(test)})")
+    for i, name in enumerate(("M", "D", "K")):
+        print(f"{name:>4} {scores['mae'][i]:9.3f} {scores['nmae'][i]:7.3f} {scores['r2'][i]:7.3f}")
+    print(f"estimator: {out / 'estimator'} (jaxskill.pinn.load_estimator); loss curves: {out / 'loss_curves.png'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="jaxskill", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -109,6 +157,31 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--discard", type=float, default=5.0, help="ignore onsets before this time, s (default 5)")
     i.add_argument("--out", default=None, help="per-window CSV (default RECORDING.impedance.csv)")
     i.set_defaults(func=_identify)
+
+    t = sub.add_parser("train-pinn", help="train a TCN-PINN / TCN-MLP impedance estimator (seed 003)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                       description="Train seed 003's estimator of endpoint M, D, K from 245 ms windows of sEMG and "
+                                   "kinematics after a force pulse: on a window set (jaxskill.pinn.dataset.save "
+                                   "format) or on windows made from synthetic subjects by the thesis's protocol. "
+                                   "QC-passed windows are split 80/10/10; every few epochs a checkpoint is written "
+                                   "to OUT/checkpoints, and running the same command again resumes from it. Writes "
+                                   "OUT/estimator (orbax; jaxskill.pinn.load_estimator), OUT/metrics.json and "
+                                   "OUT/loss_curves.png.")
+    t.add_argument("out", help="output folder")
+    t.add_argument("--windows", default=None, help="a window set (.npz); default: make one from synthetic subjects")
+    t.add_argument("--subjects", type=int, default=4, help="synthetic subjects to make windows from")
+    t.add_argument("--small", action="store_true",
+                   help="a small protocol (2 poses x 5 trials + 2 dynamic per subject) instead of seed 003's")
+    t.add_argument("--kind", choices=["pinn", "mlp"], default="pinn", help="TCN-PINN (37 inputs) or TCN-MLP (25)")
+    t.add_argument("--lam", type=float, default=0.4, help="final physics-loss weight lambda (eq. 6); pinn only")
+    t.add_argument("--targets", choices=["true", "ols"], default="true",
+                   help="train on the true impedance or on the per-window OLS estimates")
+    t.add_argument("--no-dynamic", dest="dynamic", action="store_false", help="static trials only")
+    t.add_argument("--epochs", type=int, default=300, help="maximum epochs")
+    t.add_argument("--patience", type=int, default=30, help="early-stopping patience, epochs")
+    t.add_argument("--batch-size", type=int, default=64)
+    t.add_argument("--seed", type=int, default=0)
+    t.set_defaults(func=_train_pinn)
     return p
 
 

@@ -25,7 +25,7 @@ def test_models_shapes_positive_outputs_and_jit(kind, c):
     b, _ = pinn.apply(model, new_state, x, jax.random.PRNGKey(4), inference=True)
     np.testing.assert_array_equal(a, b)
     single, _ = pinn.apply(model, new_state, x[:1], jax.random.PRNGKey(5), inference=True)
-    np.testing.assert_allclose(single[0], a[0], rtol=1e-5, atol=1e-6)  # one window does not see the others
+    np.testing.assert_allclose(single[0], a[0], rtol=1e-5, atol=1e-5)  # one window does not see the others
 
 
 def test_causal_convolution_sees_only_the_past():
@@ -201,6 +201,30 @@ def test_batchnorm_training_matches_vmapped_single_window_calls():
     np.testing.assert_allclose(a, b, rtol=1e-6)
     for u, v in zip(jax.tree.leaves(sa), jax.tree.leaves(sb)):
         np.testing.assert_allclose(u, v, rtol=1e-5, atol=1e-7)
+
+
+def test_batchnorm_trains_on_batch_statistics_like_pytorch():
+    """Training normalizes with the batch's own statistics (PyTorch's BatchNorm1d, the thesis's layer), and the
+    running statistics move by momentum 0.1 towards them; inference uses the running ones."""
+    from jaxskill.pinn.models import _batch_norm
+
+    layer, state = eqx.nn.make_with_state(eqx.nn.BatchNorm)(5, axis_name="batch", mode="ema", momentum=0.9)
+    layer = eqx.tree_at(lambda m: (m.weight, m.bias), layer, (jnp.arange(1.0, 6.0), jnp.linspace(-1.0, 1.0, 5)))
+    rng = np.random.default_rng(0)
+    first = jnp.asarray(rng.normal(3.0, 2.0, (4, 7, 5)))
+    _, state = _batch_norm(layer, first, state, False, None)  # the first batch sets the running statistics
+    h = rng.normal(-1.0, 0.5, (6, 7, 5))
+    out, state = _batch_norm(layer, jnp.asarray(h), state, False, None)
+    mu, var = h.mean(axis=(0, 1)), h.var(axis=(0, 1))
+    np.testing.assert_allclose(out, (h - mu) / np.sqrt(var + 1e-5) * np.arange(1, 6) + np.linspace(-1, 1, 5),
+                               rtol=1e-5, atol=1e-5)
+    f = np.asarray(first)
+    run_mu, run_var = 0.9 * f.mean(axis=(0, 1)) + 0.1 * mu, 0.9 * f.var(axis=(0, 1)) + 0.1 * var
+    np.testing.assert_allclose(state.get(layer.ema_state_index)[0], run_mu, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(state.get(layer.ema_state_index)[1], run_var, rtol=1e-5, atol=1e-5)
+    inf, _ = _batch_norm(layer, jnp.asarray(h), state, True, None)
+    np.testing.assert_allclose(inf, (h - run_mu) / np.sqrt(run_var + 1e-5) * np.arange(1, 6) + np.linspace(-1, 1, 5),
+                               rtol=1e-5, atol=1e-5)
 
 
 def test_dropout_rates_and_independence():

@@ -147,3 +147,21 @@ def test_bad_training_input_is_named(windows):
         T.fit(train.select(np.arange(8)), val, T.TrainConfig(batch_size=16), progress=False)
     with pytest.raises(ValueError, match="targets"):
         T.TrainConfig(targets="measured")
+
+
+def test_train_pinn_command_writes_a_resumable_estimator(windows, tmp_path, capsys):
+    from jaxskill import cli
+
+    path = D.save(windows, tmp_path / "w.npz")
+    argv = ["train-pinn", str(tmp_path / "run"), "--windows", str(path), "--epochs", "2", "--batch-size", "16"]
+    assert cli.main(argv) == 0
+    first = (tmp_path / "run" / "metrics.json").read_text()
+    model, state, norm, meta = T.load_estimator(tmp_path / "run" / "estimator")
+    assert meta["architecture"] == "TCNPINN" and meta["config"]["max_epochs"] == 2
+    assert (tmp_path / "run" / "loss_curves.png").stat().st_size > 10_000
+    assert "held-out windows" in capsys.readouterr().out
+    # the same command again finds the finished run in its checkpoints and trains no further
+    assert cli.main(argv) == 0
+    assert (tmp_path / "run" / "metrics.json").read_text() == first
+    assert checkpoint.latest_step(tmp_path / "run" / "checkpoints") == 1
+    assert cli.main(["train-pinn", str(tmp_path / "x"), "--windows", str(tmp_path / "none.npz")]) == 2

@@ -1,8 +1,14 @@
 """Physics-informed impedance estimators (seed 003 section II-B): TCN-MLP and TCN-PINN.
 
 * :mod:`~jaxskill.pinn.models`: the networks (equinox), the losses of eq. 5-8 and the metrics of eq. 9-11.
+* :mod:`~jaxskill.pinn.dataset`: windows of the synthetic population by seed 003's protocol (:func:`make_dataset`).
+* :mod:`~jaxskill.pinn.training`: training (:func:`fit`), evaluation, estimator checkpoints and the shipped
+  pretrained estimator (:func:`load_pretrained`).
 """
 
+from .dataset import Protocol as Protocol
+from .dataset import WindowSet as WindowSet
+from .dataset import make_dataset as make_dataset
 from .models import CHANNELS_MLP as CHANNELS_MLP
 from .models import CHANNELS_PINN as CHANNELS_PINN
 from .models import TARGETS as TARGETS
@@ -20,3 +26,10 @@ from .models import metrics as metrics
 from .models import physics_loss as physics_loss
 from .models import physics_weight as physics_weight
 from .models import reconstructed_force as reconstructed_force
+from .training import TrainConfig as TrainConfig
+from .training import evaluate as evaluate
+from .training import fit as fit
+from .training import load_estimator as load_estimator
+from .training import load_pretrained as load_pretrained
+from .training import predict as predict
+from .training import save_estimator as save_estimator

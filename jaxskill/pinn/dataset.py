@@ -315,7 +315,8 @@ def make_dataset(key, subjects: human.HumanArm, protocol: Protocol = Protocol(),
     sets = []
     for s in tqdm(range(n_subjects), desc="windows", unit="subject", disable=not progress):
         arm = jax.tree.map(lambda a, s=s: a[s], subjects)
-        sets.append(_subject_windows(jax.random.fold_in(key, s), arm, protocol, trial_fn, first_subject + s))
+        sid = first_subject + s  # keyed by the id, so a population made in slices equals one made at once
+        sets.append(_subject_windows(jax.random.fold_in(key, sid), arm, protocol, trial_fn, sid))
     return concatenate(sets)
 
 

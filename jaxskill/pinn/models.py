@@ -98,25 +98,26 @@ def _group_norm(layer: eqx.nn.GroupNorm, h):
 
 
 def _batch_norm(layer: eqx.nn.BatchNorm, h, state, inference: bool, axis_name):
-    """equinox's ``BatchNorm(mode="ema")`` on channels-last ``(B, T, C)``, same state entries: in training the
-    statistics over (B, T) (and over ``axis_name`` when vmapped: one window per element) are blended into the
-    running ones (momentum), which normalize the batch and come back in ``state``; at inference the running
-    ones."""
+    """PyTorch's ``BatchNorm1d`` (the thesis's layer) on channels-last ``(B, T, C)`` with equinox's
+    ``BatchNorm(mode="ema")`` parameters and state entries. In training the batch is normalized with its own
+    statistics over (B, T) (and over ``axis_name`` when vmapped: one window per element), and the running
+    ones move towards them, ``running <- m running + (1 - m) batch`` (the first batch sets them); at
+    inference the running ones normalize. (Equinox's own "ema" mode normalizes training batches with the
+    blended running statistics instead.)"""
     if inference:
         mean, var = state.get(layer.ema_state_index)
     else:
         def pmean(v):
             return v if axis_name is None else jax.lax.pmean(v, axis_name)
 
-        batch_mean = pmean(jnp.mean(h, axis=(0, 1)))
-        batch_var = jnp.maximum(0.0, pmean(jnp.mean((h - batch_mean) ** 2, axis=(0, 1))))
+        mean = pmean(jnp.mean(h, axis=(0, 1)))
+        var = jnp.maximum(0.0, pmean(jnp.mean((h - mean) ** 2, axis=(0, 1))))
         first_time = state.get(layer.ema_first_time_index)
         state = state.set(layer.ema_first_time_index, jnp.array(False))
         running_mean, running_var = state.get(layer.ema_state_index)
         m = layer.momentum
-        mean = jnp.where(first_time, batch_mean, (1 - m) * batch_mean + m * running_mean)
-        var = jnp.where(first_time, batch_var, (1 - m) * batch_var + m * running_var)
-        state = state.set(layer.ema_state_index, (mean, var))
+        blend = lambda batch, running: jnp.where(first_time, batch, (1 - m) * batch + m * running)  # noqa: E731
+        state = state.set(layer.ema_state_index, (blend(mean, running_mean), blend(var, running_var)))
     out = (h - mean) / jnp.sqrt(var + layer.eps)
     return (out * layer.weight + layer.bias if layer.channelwise_affine else out), state
 
@@ -164,7 +165,7 @@ class TCNBlock(eqx.Module):
         self.conv1 = CausalConv(channels, channels, 3, dilation, key=k1)
         self.conv2 = CausalConv(channels, channels, 3, dilation, key=k2)
         if norm == "batch":
-            # batch statistics in training, a running average (EMA) at inference, like BatchNorm1d
+            # batch statistics in training, a running average (EMA) at inference, like BatchNorm1d (see _batch_norm)
             make = lambda: eqx.nn.BatchNorm(channels, axis_name="batch", mode="ema", momentum=0.9)  # noqa: E731
         elif norm == "group":
             make = lambda: eqx.nn.GroupNorm(1, channels)  # noqa: E731

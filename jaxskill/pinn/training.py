@@ -247,7 +247,7 @@ _HISTORY = ("train_total", "train_data", "train_phys", "val_total", "val_data", 
 
 
 def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *, checkpoint_dir=None,
-        progress: bool = True, max_epochs_this_call: int | None = None) -> TrainResult:
+        progress: bool = True, max_epochs_this_call: int | None = None, checkpoint_every: int = 1) -> TrainResult:
     """Train by seed 003's recipe (module docstring).
 
     Args:
@@ -258,6 +258,8 @@ def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *
         progress: a tqdm bar over epochs with the running losses.
         max_epochs_this_call: stop after this many epochs in this call (a checkpointed run continues on
             the next call); for tests of resumption.
+        checkpoint_every: save every this many epochs (and always at the last epoch of the call); an
+            interruption loses at most that many.
 
     Returns:
         :class:`TrainResult`.
@@ -300,6 +302,8 @@ def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *
     bar = tqdm(total=config.max_epochs, initial=epoch0, desc=f"{config.kind} lam={config.lam_max:g}", unit="epoch",
                disable=not progress)
     epoch, done = epoch0, 0
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}.")
     while epoch < config.max_epochs and epoch - best_epoch <= config.patience:
         if max_epochs_this_call is not None and done >= max_epochs_this_call:
             break
@@ -319,13 +323,15 @@ def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *
         bar.update(1)
         bar.set_postfix(train=f"{train_losses[0]:.4f}", val=f"{val_losses[0]:.4f}",
                         phys=f"{val_losses[2]:.4f}", lam=f"{lam_now:.2f}", best=best_epoch)
-        if checkpoint_dir is not None:
-            items = {"model": model, "state": state, "opt_state": opt_state, "best_model": best[0],
-                     "best_state": best[1], "norm": norm}
-            checkpoint.save(checkpoint_dir, epoch, items,
-                            {**meta, "history": history, "best_val": best_val, "best_epoch": best_epoch})
         epoch += 1
         done += 1
+        stopping = (epoch >= config.max_epochs or epoch - best_epoch > config.patience
+                    or (max_epochs_this_call is not None and done >= max_epochs_this_call))
+        if checkpoint_dir is not None and (stopping or done % checkpoint_every == 0):
+            items = {"model": model, "state": state, "opt_state": opt_state, "best_model": best[0],
+                     "best_state": best[1], "norm": norm}
+            checkpoint.save(checkpoint_dir, epoch - 1, items,
+                            {**meta, "history": history, "best_val": best_val, "best_epoch": best_epoch})
     bar.close()
     return TrainResult(best[0], best[1], norm, history, best_epoch, epoch, time.perf_counter() - t0)
 
@@ -366,5 +372,26 @@ def load_estimator(directory):
     return items["model"], items["state"], items["norm"], meta
 
 
+PRETRAINED = Path(__file__).resolve().parents[2] / "checkpoints"
+
+
+def load_pretrained(name: str = "tcn_pinn", *, directory=None):
+    """The estimator shipped with the project: ``(model, state, norm, metadata)`` (as :func:`load_estimator`).
+
+    ``name``: a folder of ``checkpoints/`` in the repository (``"tcn_pinn"``: TCN-PINN, lambda = 0.4, trained on
+    the true parameters of static + dynamic windows of the synthetic population; its metadata records the
+    training set and its held-out-subject metrics); ``directory``: load from there instead.
+
+        model, state, norm, meta = jaxskill.pinn.load_pretrained()
+        mdk = jaxskill.pinn.predict(model, state, norm, windows)   # (N, 3) [M, D, K] for (N, 49, 37) windows
+    """
+    path = Path(directory) if directory is not None else PRETRAINED / name
+    if not path.is_dir():
+        known = sorted(p.name for p in PRETRAINED.iterdir() if p.is_dir()) if PRETRAINED.is_dir() else []
+        raise FileNotFoundError(f"no pretrained estimator at {path} (shipped: {known or 'none'}).")
+    return load_estimator(path)
+
+
 __all__ = ["TrainConfig", "Normalization", "normalization", "Batch", "batch_of", "objective", "make_train_step",
-           "predict", "evaluate", "fit", "TrainResult", "save_estimator", "load_estimator", "config_from_metadata"]
+           "predict", "evaluate", "fit", "TrainResult", "save_estimator", "load_estimator", "load_pretrained",
+           "config_from_metadata"]
