@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 import time
 from pathlib import Path
 
@@ -337,11 +338,21 @@ def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *
 
 
 def save_estimator(directory, result: TrainResult, config: TrainConfig, extra: dict | None = None) -> Path:
-    """Write a trained estimator (best weights, BatchNorm state, normalization) as an orbax checkpoint."""
+    """Write a trained estimator (best weights, BatchNorm state, normalization) as an orbax checkpoint in
+    ``directory``, replacing one already there (written beside it first, then swapped in)."""
+    directory = Path(directory)
     items = {"model": result.model, "state": result.state, "norm": result.norm}
     meta = {**config.metadata(), "config": dataclasses.asdict(config), "best_epoch": result.best_epoch,
             **(extra or {})}
-    return checkpoint.save(directory, max(result.best_epoch, 0), items, meta, max_to_keep=1)
+    fresh, old = directory.with_name(directory.name + ".new"), directory.with_name(directory.name + ".old")
+    for stale in (fresh, old):
+        shutil.rmtree(stale, ignore_errors=True)
+    checkpoint.save(fresh, max(result.best_epoch, 0), items, meta, max_to_keep=1)
+    if directory.exists():
+        directory.rename(old)
+    fresh.rename(directory)
+    shutil.rmtree(old, ignore_errors=True)
+    return directory
 
 
 def _fresh(config: TrainConfig, key):
