@@ -34,6 +34,7 @@ bench: $(BENCH_STAMP)
 	$(PY) benchmarks/representations.py
 	$(PY) benchmarks/sim.py
 	$(PY) benchmarks/pinn.py
+	$(PY) benchmarks/align.py
 
 experiments: $(STAMP)
 	$(PY) experiments/identification.py --out runs/identification

@@ -5,11 +5,13 @@ Modules: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskil
 :mod:`jaxskill.identify` (endpoint impedance, sEMG-to-stiffness, wrist tools), :mod:`jaxskill.io`
 (recordings on disk), :mod:`jaxskill.dmp` (dynamic movement primitives for motion and stiffness),
 :mod:`jaxskill.gmm` (GMM by EM, GMR), :mod:`jaxskill.hsmm` (HSMM with Gaussian durations, HSMM-GMR),
-:mod:`jaxskill.demos` (synthetic task demonstrations), :mod:`jaxskill.plot` (figures),
+:mod:`jaxskill.demos` (synthetic task demonstrations),
+:mod:`jaxskill.align` (DTW, soft-DTW, DTW barycenters, generalized time warping), :mod:`jaxskill.plot` (figures),
 :mod:`jaxskill.control` (admittance, joint and Cartesian impedance, IK), :mod:`jaxskill.sim` (the arm and
 the tasks in MuJoCo MJX; imported on demand), :mod:`jaxskill.pinn` (TCN-MLP / TCN-PINN estimators).
 """
 
+from . import align as align
 from . import control as control
 from . import demos as demos
 from . import dmp as dmp
