@@ -107,7 +107,7 @@ def build_windows(args, out: Path):
     if cache.is_file() and meta.is_file() and json.loads(meta.read_text()) == spec:
         return dataset.load(cache)
     n = args.subjects + args.test_subjects
-    jobs = max(1, min(args.jobs, n))
+    jobs = max(1, min(args.windows_jobs or args.jobs, n))
     if jobs == 1:
         _make_windows(args, 0, n, cache)
     else:
@@ -299,6 +299,8 @@ def main(argv=None):
     parser.add_argument("--jobs", type=int, default=1,
                         help="worker processes: windows made N subjects at a time, N configurations trained at once "
                              "(they share the GPU or the cores)")
+    parser.add_argument("--windows-jobs", type=int, default=None,
+                        help="worker processes for the windows alone (default: --jobs); e.g. one per core")
     parser.add_argument("--windows-on-cpu", action="store_true",
                         help="make the windows on the CPU even where there is a GPU (with --jobs > 1)")
     parser.add_argument("--checkpoint-every", type=int, default=5, help="epochs between checkpoints")

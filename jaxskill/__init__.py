@@ -6,7 +6,9 @@ Modules: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskil
 (recordings on disk), :mod:`jaxskill.dmp` (dynamic movement primitives for motion and stiffness),
 :mod:`jaxskill.gmm` (GMM by EM, GMR), :mod:`jaxskill.hsmm` (HSMM with Gaussian durations, HSMM-GMR),
 :mod:`jaxskill.demos` (synthetic task demonstrations),
-:mod:`jaxskill.align` (DTW, soft-DTW, DTW barycenters, generalized time warping), :mod:`jaxskill.plot` (figures),
+:mod:`jaxskill.align` (DTW, soft-DTW, DTW barycenters, generalized time warping),
+:mod:`jaxskill.water` (synthetic water-lifting demonstrations),
+:mod:`jaxskill.skills` (segment-wise DMPs), :mod:`jaxskill.plot` (figures),
 :mod:`jaxskill.control` (admittance, joint and Cartesian impedance, IK), :mod:`jaxskill.sim` (the arm and
 the tasks in MuJoCo MJX; imported on demand), :mod:`jaxskill.pinn` (TCN-MLP / TCN-PINN estimators).
 """
@@ -22,5 +24,7 @@ from . import identify as identify
 from . import io as io
 from . import perturb as perturb
 from . import signals as signals
+from . import skills as skills
+from . import water as water
 
 __version__ = "0.1.0"
