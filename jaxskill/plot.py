@@ -7,13 +7,19 @@ with ``path``, writes a PNG atomically).
   weights ``h_t`` over time (seed 001 Fig. 5-8).
 * :func:`loss_curves`: training and validation losses per epoch of several runs (seed 003 training).
 * :func:`parity`: predicted against reference M, D, K (seed 003 Fig. 11-14).
+* :func:`segmentation`: every demonstration's channels over time with its segment labels as coloured
+  bands, true and found (seed 002 Fig. 5).
+* :func:`alignment`: channels before and after time warping, with the mean (seed 002 Fig. 6).
+* :func:`stiffness_generalization`: demonstrated, reproduced and generalized stiffness profiles with the
+  segment boundaries (seed 002 Fig. 7(a)).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["dmp_reproduction", "gmm_ellipses", "hsmm_states", "loss_curves", "parity", "save", "pyplot"]
+__all__ = ["dmp_reproduction", "gmm_ellipses", "hsmm_states", "loss_curves", "parity", "segmentation", "alignment",
+           "stiffness_generalization", "save", "pyplot"]
 
 
 def pyplot():
@@ -201,6 +207,94 @@ def parity(pred, target, *, names=("M (kg)", "D (N·s/m)", "K (N/m)"), title: st
         ax.grid(alpha=0.3)
     if title:
         fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+def _label_bands(ax, labels, dt: float, alpha: float = 0.25):
+    """Shade the runs of equal non-negative labels of ``(T,)`` along the time axis, colour = label."""
+    labels = np.asarray(labels)
+    edges = np.flatnonzero(np.diff(labels)) + 1
+    for a, b in zip(np.r_[0, edges], np.r_[edges, len(labels)]):
+        if labels[a] >= 0:
+            ax.axvspan(a * dt, b * dt, color=f"C{int(labels[a]) % 10}", alpha=alpha, lw=0)
+
+
+def segmentation(channels, lengths, labels, dt: float, *, true_labels=None, names=None, path=None):
+    """One row per demonstration: its channels ``(N, T, D)`` (first ``lengths[i]`` samples, each channel
+    scaled to [0, 1] for display) over the labels ``(N, T)`` found, as coloured bands; with
+    ``true_labels`` a thin strip of the true ones under each row. Colours are the labels' indices."""
+    plt = pyplot()
+    x, lab = np.asarray(channels), np.asarray(labels)
+    n, _, d = x.shape
+    lo, hi = np.nanmin(x, axis=(0, 1)), np.nanmax(x, axis=(0, 1))
+    fig, axes = plt.subplots(n, 1, figsize=(9, 1.5 * n), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        m = int(lengths[i])
+        t = np.arange(m) * dt
+        _label_bands(ax, lab[i, :m], dt)
+        if true_labels is not None:
+            truth = np.asarray(true_labels)[i, :m]
+            edges = np.flatnonzero(np.diff(truth)) + 1
+            for a, b in zip(np.r_[0, edges], np.r_[edges, m]):
+                ax.axvspan(a * dt, b * dt, ymin=0.0, ymax=0.08, color=f"C{int(truth[a]) % 10}", lw=0)
+        for c in range(d):
+            ax.plot(t, (x[i, :m, c] - lo[c]) / np.maximum(hi[c] - lo[c], 1e-12), lw=0.8,
+                    color="k" if c == d - 1 else "0.45", label=(names[c] if names else None) if i == 0 else None)
+        ax.set_ylabel(f"demo {i + 1}", fontsize=8)
+        ax.set_yticks([])
+    axes[-1, 0].set_xlabel("time (s)")
+    axes[0, 0].set_title("bands: segments found (colour = feature); bottom strip: true primitive", fontsize=9)
+    fig.tight_layout()
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+def alignment(before, lengths, after, mean, dt: float, *, channels=(0, -1), names=None, path=None):
+    """Chosen channels of the demonstrations before (``(N, T, D)``, ``lengths``) and after time warping
+    (``(N, L, D)`` on the common axis), with the aligned mean in black (seed 002 Fig. 6)."""
+    plt = pyplot()
+    before, after, mean = np.asarray(before), np.asarray(after), np.asarray(mean)
+    fig, axes = plt.subplots(len(channels), 2, figsize=(10, 2.4 * len(channels)), squeeze=False)
+    for r, c in enumerate(channels):
+        for i in range(before.shape[0]):
+            m = int(lengths[i])
+            axes[r, 0].plot(np.arange(m) * dt, before[i, :m, c], lw=0.9)
+            axes[r, 1].plot(np.arange(after.shape[1]) * dt, after[i, :, c], lw=0.9)
+        axes[r, 1].plot(np.arange(len(mean)) * dt, mean[:, c], "k", lw=2, label="aligned mean")
+        label = names[r] if names else f"channel {c}"
+        axes[r, 0].set_ylabel(label)
+        for ax in axes[r]:
+            ax.grid(alpha=0.3)
+    axes[0, 0].set_title("before alignment", fontsize=9)
+    axes[0, 1].set_title("after alignment (common time axis)", fontsize=9)
+    axes[0, 1].legend(fontsize=7)
+    axes[-1, 0].set_xlabel("time (s)")
+    axes[-1, 1].set_xlabel("common time (s)")
+    fig.tight_layout()
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+def stiffness_generalization(profiles: dict, boundaries, dt: float, *, ylabel="stiffness", path=None):
+    """Stiffness profiles (name -> ``(L,)``) on one time axis with the segment ``boundaries`` (samples)
+    as vertical lines (seed 002 Fig. 7(a))."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    for j, (name, k) in enumerate(profiles.items()):
+        k = np.asarray(k)
+        ax.plot(np.arange(len(k)) * dt, k, f"C{j}", lw=2 if j == 0 else 1.5, label=name,
+                ls="-" if j < 2 else "--")
+    for b in np.asarray(boundaries)[1:-1]:
+        ax.axvline(b * dt, color="0.5", ls=":", lw=1)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     if path is not None:
         save(fig, path)

@@ -21,3 +21,16 @@ def test_plots_write_pngs(tmp_path):
     plot.hsmm_states(t, y[:, :1], {"K": mean[:, 0]}, h, demos={"K": y[None, :, 1]}, path=tmp_path / "hsmm.png")
     for name in ("dmp", "gmm", "hsmm"):
         assert (tmp_path / f"{name}.png").stat().st_size > 5_000
+
+
+def test_seed_002_figures_write_pngs(tmp_path):
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(2, 50, 3)).cumsum(1)
+    labels = np.repeat([[0, 1, 0, 2, 2]], 2, 0).repeat(10, 1)
+    labels[1, 45:] = -1  # padding of a shorter demonstration
+    plot.segmentation(x, [50, 45], labels, 0.01, true_labels=labels, names=["a", "b", "k"], path=tmp_path / "s.png")
+    plot.alignment(x, [50, 45], x[:, :40], x[:, :40].mean(0), 0.01, channels=(0, -1), path=tmp_path / "a.png")
+    plot.stiffness_generalization({"demo": x[0, :, 2], "general": x[0, :, 2] + 1}, [0, 20, 50], 0.01,
+                                  path=tmp_path / "k.png")
+    for name in ("s", "a", "k"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 5_000
