@@ -122,6 +122,29 @@ def test_fit_learns_checkpoints_and_resumes(windows, tmp_path):
     assert meta["architecture"] == "TCNPINN"
 
 
+def test_scanned_and_host_looped_epochs_agree(windows):
+    """The epoch as one lax.scan (GPU default) and as a host loop over the jitted step (CPU default) run the
+    same steps on the same batches with the same keys."""
+    import equinox as eqx
+    import optax
+
+    from jaxskill.pinn.models import TCNPINN
+
+    train, _ = _split(windows)
+    norm = T.normalization(train, T.TrainConfig().channels, "true")
+    data = T.batch_of(train, np.arange(len(train)), "true")
+    order = jnp.asarray(np.random.default_rng(0).permutation(len(train))[:24].reshape(3, 8), jnp.int32)
+    model = TCNPINN(jax.random.PRNGKey(0), n_channels=37)
+    opt = optax.adam(1e-3)
+    step = T.make_train_step(opt, lam_max=0.4, warmup_steps=2)
+    outs = [T.make_epoch(step, scan=scan)(model, None, opt.init(eqx.filter(model, eqx.is_array)), norm, data, order,
+                                          jnp.asarray(0, jnp.int32), jax.random.PRNGKey(1)) for scan in (True, False)]
+    np.testing.assert_allclose(outs[0][3], outs[1][3], rtol=1e-5)
+    for a, b in zip(jax.tree.leaves(eqx.filter(outs[0][0], eqx.is_array)),
+                    jax.tree.leaves(eqx.filter(outs[1][0], eqx.is_array))):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=3e-5)  # float32; Adam scales tiny gradients up
+
+
 def test_fit_mlp_and_ablation_inputs(windows):
     train, val = _split(windows)
     cfg = T.TrainConfig(kind="mlp", groups=("emg", "axis"), lam_max=0.0, batch_size=16, max_epochs=2)

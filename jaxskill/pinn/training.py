@@ -156,29 +156,44 @@ def make_train_step(optimizer: optax.GradientTransformation, *, lam_max: float, 
     return train_step
 
 
-def make_epoch(train_step):
-    """One epoch as one compiled program: ``lax.scan`` of ``train_step`` over the batches, gathered on the
-    device from the whole training set. ``(model, state, opt_state, norm, data, order (S, B), step0, key) ->
-    (model, state, opt_state, mean losses (3,))``; step ``step0 + i`` uses ``fold_in(key, step0 + i)``."""
+def make_epoch(train_step, *, scan: bool | None = None):
+    """One epoch of ``train_step`` over the batches, gathered on the device from the whole training set.
+    ``(model, state, opt_state, norm, data, order (S, B), step0, key) -> (model, state, opt_state, mean
+    losses (3,))``; step ``step0 + i`` uses ``fold_in(key, step0 + i)``.
+
+    ``scan``: run the epoch as one compiled ``lax.scan`` (one dispatch per epoch: what a GPU wants) or as a
+    host loop over the jitted step (default: scan except on the CPU backend, where XLA:CPU ran the
+    scanned step ~25x slower than the same step called on its own, 3.7 s against 0.15 s at batch 64)."""
+    if scan is None:
+        scan = jax.default_backend() != "cpu"
+    gather = jax.jit(lambda data, idx: jax.tree.map(lambda a: a[idx], data))
 
     @eqx.filter_jit
-    def run_epoch(model, state, opt_state, norm, data: Batch, order, step0, key):
+    def scanned(model, state, opt_state, norm, data: Batch, order, step0, key):
         params, static = eqx.partition(model, eqx.is_array)
 
         def body(carry, xs):
             params, state, opt_state = carry
             idx, i = xs
-            batch = jax.tree.map(lambda a: a[idx], data)
             step = step0 + i
-            model, state, opt_state, losses = train_step(eqx.combine(params, static), state, opt_state, norm, batch,
-                                                         step, jax.random.fold_in(key, step))
+            model, state, opt_state, losses = train_step(eqx.combine(params, static), state, opt_state, norm,
+                                                         gather(data, idx), step, jax.random.fold_in(key, step))
             return (eqx.filter(model, eqx.is_array), state, opt_state), jnp.stack(losses)
 
         steps = jnp.arange(order.shape[0], dtype=jnp.int32)
         (params, state, opt_state), losses = jax.lax.scan(body, (params, state, opt_state), (order, steps))
         return eqx.combine(params, static), state, opt_state, jnp.mean(losses, axis=0)
 
-    return run_epoch
+    def looped(model, state, opt_state, norm, data: Batch, order, step0, key):
+        losses = []
+        for i in range(order.shape[0]):
+            step = step0 + jnp.int32(i)
+            model, state, opt_state, step_losses = train_step(model, state, opt_state, norm, gather(data, order[i]),
+                                                              step, jax.random.fold_in(key, step))
+            losses.append(jnp.stack(step_losses))
+        return model, state, opt_state, jnp.mean(jnp.stack(losses), axis=0)
+
+    return scanned if scan else looped
 
 
 @eqx.filter_jit
