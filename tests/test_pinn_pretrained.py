@@ -9,6 +9,7 @@ from jaxskill.pinn import dataset as D
 from jaxskill.pinn import training as T
 
 
+@pytest.mark.slow  # makes a subject's windows (~1 min on 2 cores)
 def test_pretrained_tcn_pinn_predicts_an_unseen_subject():
     model, state, norm, meta = T.load_pretrained()
     assert meta["architecture"] == "TCNPINN" and meta["config"]["lam_max"] == pytest.approx(0.4)

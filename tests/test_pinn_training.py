@@ -122,6 +122,7 @@ def test_fit_learns_checkpoints_and_resumes(windows, tmp_path):
     assert meta["architecture"] == "TCNPINN"
 
 
+@pytest.mark.slow  # two compilations of the full TCN-PINN step (~1-2 min on 2 cores)
 def test_scanned_and_host_looped_epochs_agree(windows):
     """The epoch as one lax.scan (GPU default) and as a host loop over the jitted step (CPU default) run the
     same steps on the same batches with the same keys."""
