@@ -35,10 +35,12 @@ bench: $(BENCH_STAMP)
 	$(PY) benchmarks/sim.py
 	$(PY) benchmarks/pinn.py
 	$(PY) benchmarks/align.py
+	$(PY) benchmarks/segment.py
 
 experiments: $(STAMP)
 	$(PY) experiments/identification.py --out runs/identification
 	$(PY) experiments/wrist_tooling.py --out runs/wrist_tooling
+	$(PY) experiments/water_lifting.py --out runs/water_lifting
 	$(PY) experiments/elastic_band.py --out runs/elastic_band
 	$(PY) experiments/hsmm_pushing.py --out runs/hsmm_pushing
 	$(PY) experiments/pinn_impedance.py --out runs/pinn_impedance

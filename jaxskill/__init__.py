@@ -6,6 +6,7 @@ Modules: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskil
 (recordings on disk), :mod:`jaxskill.dmp` (dynamic movement primitives for motion and stiffness),
 :mod:`jaxskill.gmm` (GMM by EM, GMR), :mod:`jaxskill.hsmm` (HSMM with Gaussian durations, HSMM-GMR),
 :mod:`jaxskill.demos` (synthetic task demonstrations),
+:mod:`jaxskill.segment` (BP-AR-HMM segmentation),
 :mod:`jaxskill.align` (DTW, soft-DTW, DTW barycenters, generalized time warping),
 :mod:`jaxskill.water` (synthetic water-lifting demonstrations),
 :mod:`jaxskill.skills` (segment-wise DMPs), :mod:`jaxskill.plot` (figures),
@@ -23,6 +24,7 @@ from . import human as human
 from . import identify as identify
 from . import io as io
 from . import perturb as perturb
+from . import segment as segment
 from . import signals as signals
 from . import skills as skills
 from . import water as water

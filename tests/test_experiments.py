@@ -69,3 +69,22 @@ def test_pinn_impedance_quick(tmp_path):
     # a second run finds every configuration done and only re-tabulates
     again = _load("pinn_impedance").main(["--quick", "--no-ablation", "--out", str(tmp_path)])
     assert again["results"].keys() == res["results"].keys()
+
+
+@pytest.mark.slow
+def test_water_lifting_quick(tmp_path):
+    res = _load("water_lifting").main(["--quick", "--out", str(tmp_path)])
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved == json.loads(json.dumps(res))
+    assert saved["alignment"]["warp_error"] < 0.02 < saved["alignment"]["warp_error_linear"]  # GTW: < 2 % of length
+    sk = saved["skill"]
+    assert sk["first_two_steps_max_change"] == 0.0 and sk["motion_max_change"] == 0.0
+    full, demo = sk["full_bottle_peak"], sk["demonstrated_peak"]
+    assert abs(sk["generalized_peak"] - full) < 0.01 < full - demo
+    sim = saved["sim"]  # the generalized stiffness carries the full bottle over the obstacle, the demonstrated one not
+    assert sim["generalized-full"]["clears"] and not sim["demonstrated-full"]["clears"]
+    assert sim["demonstrated-half"]["clears"]
+    seg = saved["segmentation"]
+    assert 0.0 <= seg["hamming_error"] <= 1.0 and 0.0 <= seg["boundary_f1"] <= 1.0 and seg["distinct_features"] >= 1
+    for fig in ("segmentation.png", "alignment.png", "stiffness.png", "lift.png"):
+        assert (tmp_path / fig).stat().st_size > 10_000
