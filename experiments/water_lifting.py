@@ -227,10 +227,12 @@ def main(argv=None):
                    channels=(0, 1, -1), names=("q1 (rad)", "q2 (rad)", "stiffness"), path=out / "alignment.png")
     print("alignment:", json.dumps(results["alignment"]))
 
-    # the segment boundaries found, per demonstration (the sub-skills the DMPs encode)
-    per_demo = np.stack([np.r_[0, b, n] for b, n in zip(found_b, np.asarray(demos.lengths))]) \
-        if len({len(b) for b in found_b}) == 1 else np.asarray(demos.segment_boundaries())
-    results["skill_boundaries_from"] = "segmentation" if len({len(b) for b in found_b}) == 1 else "truth"
+    # the segment boundaries found, per demonstration, where every demonstration has the seed's four
+    # sequences (the generalization below moves the goal of the third); the true ones otherwise
+    truth = np.asarray(demos.segment_boundaries())
+    use_found = all(len(b) == truth.shape[1] - 2 for b in found_b)
+    per_demo = np.stack([np.r_[0, b, n] for b, n in zip(found_b, np.asarray(demos.lengths))]) if use_found else truth
+    results["skill_boundaries_from"] = "segmentation" if use_found else "truth"
     skill, axis_b, original, general, results["skill"] = run_skill(demos, gtw_res, per_demo)
     plot.stiffness_generalization({"aligned mean (demonstrated)": gtw_res.mean[:, -1],
                                    "DMP reproduction": original.x[:, -1],
