@@ -207,6 +207,7 @@ def var_result():
     return demos, labels, S.segment(jax.random.PRNGKey(0), demos, **SMALL)
 
 
+@pytest.mark.slow  # an MCMC run (kept out of make test's 15-minute budget)
 def test_segment_recovers_switching_var(var_result):
     demos, labels, res = var_result
     n = len(demos)
@@ -230,6 +231,7 @@ def test_segment_recovers_switching_var(var_result):
     assert np.all(np.isfinite(np.asarray(res.log_score)))
 
 
+@pytest.mark.slow  # an MCMC run (kept out of make test's 15-minute budget)
 def test_segment_padded_input_with_junk_equals_list(var_result):
     demos, labels, res = var_result
     t = max(len(d) for d in demos)
