@@ -4,7 +4,7 @@ Both sides train seed 003's TCN-PINN (Table I): a window (B, 49, 37) -> 1x1 conv
 residual blocks (causal conv k=3, dilation 1/2/4/8 -> GroupNorm(1, 128) -> SiLU -> Dropout(0.1), twice,
 plus the residual) -> mean over time -> three heads Linear(128, 128)-SiLU-Dropout(0.2)-Linear(128, 1) ->
 Softplus -> [M, D, K]. The loss is eq. 6: the data loss of eq. 7 (median-normalized targets, asymmetric
-tau = 0.6, beta = 0.1, inverse-median weights) plus lambda (cosine warm-up to 0.4 over 100 steps) times the
+tau = 0.6, beta = 0.1, equal weights) plus lambda (cosine warm-up to 0.4 over 100 steps) times the
 physics loss of eq. 8 (excitation weights), on inputs z-scored inside the step; Adam, lr 1e-3.
 
 * jax: ``jaxskill.pinn.training.make_train_step`` (the library's own step, ``eqx.filter_jit``), float32;
@@ -210,8 +210,7 @@ def torch_objective(torch, net, t: dict, lam: float):
     y, y_hat = pred / median, t["y"] / median
     err = (y - y_hat).abs()
     alpha = torch.where(y < y_hat, TAU, 1.0 - TAU)
-    w = (1.0 / median) / (1.0 / median).sum()
-    l_data = (w * (alpha * err / (y_hat.abs() + EPS_DATA) + BETA * err).mean(dim=0)).sum()
+    l_data = (alpha * err / (y_hat.abs() + EPS_DATA) + BETA * err).mean(dim=0).mean()  # equal weights
     # eq. 8 (models.physics_loss, reconstructed_force, excitation_weights)
     acc, vel, disp = t["acc"], t["vel"], t["disp"]
     recon = pred[:, 0:1] * acc + pred[:, 1:2] * vel + pred[:, 2:3] * disp

@@ -50,9 +50,11 @@ def test_data_loss_matches_eq7_by_hand():
     y, y_hat = np.asarray(pred) / np.asarray(median), np.asarray(target) / np.asarray(median)
     err = np.abs(y - y_hat)
     alpha = np.where(y < y_hat, 0.6, 0.4)
+    per = np.mean(alpha * err / (np.abs(y_hat) + 1e-6) + 0.1 * err, axis=0)
+    np.testing.assert_allclose(pinn.data_loss(pred, target, median), np.mean(per), rtol=1e-6)
+    # the physical-unit reading of "inverse-median weights"
     w = (1 / np.asarray(median)) / np.sum(1 / np.asarray(median))
-    want = np.sum(w * np.mean(alpha * err / (np.abs(y_hat) + 1e-6) + 0.1 * err, axis=0))
-    np.testing.assert_allclose(pinn.data_loss(pred, target, median), want, rtol=1e-6)
+    np.testing.assert_allclose(pinn.data_loss(pred, target, median, weights=1 / median), np.sum(w * per), rtol=1e-6)
     # underestimation costs more than the same overestimation (tau = 0.6)
     lo = pinn.data_loss(target * 0.8, target, median)
     hi = pinn.data_loss(target * 1.2, target, median)

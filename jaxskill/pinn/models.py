@@ -10,7 +10,7 @@ Both map a window of multimodal signals ``(T = 49, C)`` (200 Hz, the 260 ms afte
   heads Linear(128, 128)-SiLU-Dropout(0.2)-Linear(128, 1)-Softplus.
 
 Losses: the data loss of eq. 7 (asymmetric relative MAE plus a small absolute term on median-normalized
-targets, inverse-median weights), the physics loss of eq. 8 (the force reconstructed by eq. 5,
+targets, equal weights on them: see :func:`data_loss`), the physics loss of eq. 8 (the force reconstructed by eq. 5,
 ``F = M a + D v + K e``, against the measured one, normalized by the median |F| and weighted by the
 excitation), and the total of eq. 6 with lambda raised by a cosine warm-up. Metrics: eq. 9-11.
 
@@ -321,20 +321,26 @@ def apply(model, state, windows, key, *, inference: bool = False):
 # --------------------------------------------------------------------------- losses (eq. 5-8)
 
 
-def data_loss(pred, target, median, *, tau: float = 0.6, beta: float = 0.1, eps: float = 1e-6):
+def data_loss(pred, target, median, *, weights=None, tau: float = 0.6, beta: float = 0.1, eps: float = 1e-6):
     """Seed 003 eq. 7 on median-normalized targets.
 
     ``pred``, ``target`` ``(B, 3)`` in physical units; ``median`` ``(3,)`` the training set's median
     |target| per parameter. Both are divided by ``median``; per parameter
     ``w_i E[alpha_i |y - y_hat| / (|y_hat| + eps) + beta |y - y_hat|]`` with ``alpha = tau`` where the
-    prediction underestimates (``y < y_hat``) and ``1 - tau`` otherwise, and ``w_i`` the inverse median
-    normalized to sum to one.
+    prediction underestimates (``y < y_hat``) and ``1 - tau`` otherwise.
+
+    ``weights`` ``(3,)``, normalized to sum to one; default: the inverse median of each *normalized*
+    target, which is one for all three, so M, D and K count equally. (Seed 003 derives ``w_i`` "from the
+    inverse median of each parameter"; taken in physical units on top of the normalization, that reading
+    gives M ~94 % of the loss, D ~5 % and K ~0.5 % for a human arm, and in our runs D was then not learned
+    at all: held-out R^2 about 0. Pass ``weights=1 / median`` for it.)
     """
     median = jnp.asarray(median)
     y, y_hat = pred / median, target / median
     err = jnp.abs(y - y_hat)
     alpha = jnp.where(y < y_hat, tau, 1.0 - tau)
-    w = (1.0 / median) / jnp.sum(1.0 / median)
+    w = jnp.ones(3, y.dtype) if weights is None else jnp.asarray(weights, y.dtype)
+    w = w / jnp.sum(w)
     per = jnp.mean(alpha * err / (jnp.abs(y_hat) + eps) + beta * err, axis=0)
     return jnp.sum(w * per)
 
