@@ -15,7 +15,11 @@ Model, with a library of ``L`` features shared by the ``N`` demonstrations:
   ``y_t = sum_{j=1}^r A_{j,z_t} y_{t-j} + b_{z_t} + e_t``, ``e_t ~ N(0, Sigma_{z_t})``; the offset ``b``
   (``bias=True``, as in Fox's "MNIW-N" variant) lets one feature mean "move this way", which motion data
   needs. ``A_k = [A_1 .. A_r, b]`` and ``Sigma_k`` have a matrix-normal inverse-Wishart prior
-  ``Sigma ~ IW(nu0, S0)``, ``A | Sigma ~ MN(M0, Sigma, K0^-1)``.
+  ``Sigma ~ IW(nu0, S0)``, ``A | Sigma ~ MN(M0, Sigma, K0^-1)`` with Fox's ``nu0 = D + 2`` and
+  ``S0 = 0.75 cov(first differences)``. Two departures, both options of :func:`segment`: the prior mean is
+  the random walk ``M0 = [I 0 .. 0]`` (Fox: 0; on positions sampled at 20 Hz a zero mean fights every
+  feature's data, and the sampler then finds far worse segmentations), and ``K0 = k0 mean(x x^T)`` is a
+  g-prior worth ``k0`` samples (Fox: ``K0 = k0 I``, whose strength depends on the data's scale).
 
 Inference (:func:`segment`): MCMC, one sweep a pure function, sweeps by ``lax.scan`` in chunks (a progress
 bar updates between them), chains by ``vmap`` (independent, or a parallel-tempering ladder). Each sweep:
@@ -589,6 +593,7 @@ class _Config(NamedTuple):
     window: int
     init_features: int
     max_runs: int
+    bias: bool = True
     eps: float = 0.1
 
 
@@ -873,8 +878,19 @@ def _split_merge(rs, cfg, prior, z, f, data, beta):
     rstats = tuple((c[first[1:]] - c[first[:-1]]) * beta for c in data.cum)  # (R, ..) each
     nr = jnp.maximum(n_runs, 2).astype(dt)
     a = jnp.minimum(jnp.floor(rs.uniform(()) * nr), nr - 1).astype(jnp.int32)
-    b = jnp.minimum(jnp.floor(rs.uniform(()) * (nr - 1)), nr - 2).astype(jnp.int32)
-    b = b + (b >= a)
+    # the second anchor: uniform, or (half the time) favouring runs whose mean regressor and mean step
+    # resemble the first's. The runs and their statistics are the same before and after a split or a
+    # merge, so the anchor probabilities cancel in the acceptance ratio.
+    real = (jnp.arange(r_max) < n_runs) & (jnp.arange(r_max) != a)
+    cnt = jnp.maximum(rstats[3], 1e-12)
+    mu = jnp.concatenate([rstats[1][:, :, -1], rstats[0][:, :-1, -1]], axis=1) / cnt[:, None]  # bias column
+    sd = jnp.sqrt(jnp.sum(jnp.where(real[:, None], (mu - mu[a]) ** 2, 0.0), 0) / jnp.maximum(nr - 1, 1) + 1e-12)
+    near = jnp.where(real, -0.5 * jnp.sum(((mu - mu[a]) / sd) ** 2, axis=1), -jnp.inf)
+    logits = jnp.where(real, jnp.logaddexp(jnp.log(0.5) - jnp.log(nr - 1),
+                                           jnp.log(0.5) + jax.nn.log_softmax(near)), -jnp.inf)
+    if not cfg.bias:
+        logits = jnp.where(real, 0.0, -jnp.inf)
+    b = jnp.argmax(logits + rs.gumbel((r_max,))).astype(jnp.int32)
     ka, kb = rfeat[a], rfeat[b]
     split = ka == kb
     unused = ~jnp.any(f, axis=0)
@@ -949,8 +965,9 @@ def _sample_states(rs, eta, f, log_b, valid):
     return _vmap_rand(rs, one, eta, f, log_b, valid)
 
 
-def _sweep_body(rs, cfg: _Config, prior: MNIW, data: _Data, state: _State, beta):
-    """One sweep of one chain at inverse temperature ``beta`` (moves 1-6 of the module docstring)."""
+def _sweep_body(rs, cfg: _Config, prior: MNIW, data: _Data, state: _State, beta, energy: bool = False):
+    """One sweep of one chain at inverse temperature ``beta`` (moves 1-6 of the module docstring);
+    ``energy``: also return the new state's complete-data log likelihood (for replica exchange)."""
     nf = cfg.n_features
     log_b = beta * _emissions(state.a, state.sigma, data)
     f, acc1, n1 = _flip_move(rs, cfg, state, log_b, data)
@@ -964,15 +981,16 @@ def _sweep_body(rs, cfg: _Config, prior: MNIW, data: _Data, state: _State, beta)
     a, s = _vmap_rand(rs, _mniw_draw, _posteriors(prior, data, z, nf, beta))
     post1 = _posteriors(prior, data, z, nf)
     score = _score(cfg, prior, post1, f, z, data.valid)
-    # complete-data log likelihood of the new state, for replica exchange
-    lb1 = jnp.take_along_axis(_emissions(a, s, data), z[..., None], -1)[..., 0]
-    energy = jnp.sum(jnp.where(data.valid, lb1, 0.0))
+    e = jnp.zeros((), a.dtype)
+    if energy:
+        lb1 = jnp.take_along_axis(_emissions(a, s, data), z[..., None], -1)[..., 0]
+        e = jnp.sum(jnp.where(data.valid, lb1, 0.0))
     better = score > state.best_score
     state = _State(f, z, a, s, eta, jnp.where(better, score, state.best_score), jnp.where(better, f, state.best_f),
                    jnp.where(better, z, state.best_z),
                    state.accepted + jnp.stack([acc1, acc2, acc3, acc4]).astype(a.dtype),
                    state.proposed + jnp.stack([n1, n2, n3, n4]).astype(a.dtype))
-    return state, (jnp.sum(ll) / beta, score, energy)
+    return state, (jnp.sum(ll) / beta, score, e)
 
 
 def _init_body(rs, cfg: _Config, prior: MNIW, data: _Data) -> _State:
@@ -1011,10 +1029,11 @@ def _run_chunk(cfg, exchange, prior, data, states, keys, betas, parity):
     c_n = betas.shape[0]
     one = jax.tree.map(lambda x: x[0], states)
     dt = data.x.dtype
-    n_u, n_n = _budget(lambda rs, st, b: _sweep_body(rs, cfg, prior, data, st, b), one, betas[0], dtype=dt)
+    body = lambda rs, st, b: _sweep_body(rs, cfg, prior, data, st, b, exchange)
+    n_u, n_n = _budget(body, one, betas[0], dtype=dt)
 
     def sweep(st, k, b):
-        return _sweep_body(_Stream.from_key(k, n_u, n_n, dt), cfg, prior, data, st, b)
+        return body(_Stream.from_key(k, n_u, n_n, dt), st, b)
 
     def step(carry, k):
         sts, t = carry
@@ -1164,7 +1183,7 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
     data = _prepare(pre, prior, ar_order, bias)
     window = max(2, int(round(birth_window * pre.fs)))
     cfg = _Config(int(n_features), float(alpha), float(gamma), float(kappa), window, int(init_features),
-                  int(min(n * t, max(64, 16 * n))))
+                  int(min(n * t, max(64, 16 * n))), bool(bias))
 
     k_init, k_run = jax.random.split(key)
     states = _init_chains(cfg, prior, data, jax.random.split(k_init, n_chains))
