@@ -11,7 +11,9 @@ Modules: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskil
 :mod:`jaxskill.water` (synthetic water-lifting demonstrations),
 :mod:`jaxskill.skills` (segment-wise DMPs), :mod:`jaxskill.plot` (figures),
 :mod:`jaxskill.control` (admittance, joint and Cartesian impedance, IK), :mod:`jaxskill.sim` (the arm and
-the tasks in MuJoCo MJX; imported on demand), :mod:`jaxskill.pinn` (TCN-MLP / TCN-PINN estimators).
+the tasks in MuJoCo MJX; imported on demand), :mod:`jaxskill.tune` (stiffness profiles and admittance
+gains tuned by gradient through MJX rollouts; imported on demand, as it needs :mod:`jaxskill.sim`),
+:mod:`jaxskill.pinn` (TCN-MLP / TCN-PINN estimators).
 """
 
 from . import align as align
