@@ -21,7 +21,7 @@ $(BENCH_STAMP): $(STAMP) pyproject.toml
 	touch $(BENCH_STAMP)
 
 run: $(STAMP)
-	$(PY) experiments/identification.py --out runs/identification
+	$(VENV)/bin/jaxskill pipeline --out runs/pipeline
 
 test: $(STAMP)
 	$(PY) -m pytest -q -m "not slow" -n 2

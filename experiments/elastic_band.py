@@ -31,75 +31,45 @@ from jaxskill._platform import use_fast_cpu_flags
 use_fast_cpu_flags(host_devices=-1)  # one XLA:CPU device per core: batches are sharded
 
 import jax  # noqa: E402
-import jax.numpy as jnp
 import numpy as np
 
 PAPER = {"reproduction": "success", "subtask 1": "failure", "subtask 2": "success"}
 TASKS = {"reproduction": (10.0, 1.0), "subtask 1": (20.0, 1.0), "subtask 2": (20.0, 2.0)}
-ROBOT_GAIN = 2.0  # the robot's stiffness is twice the human's (seed 000, section 3.2)
+from jaxskill.pipeline import ROBOT_GAIN  # noqa: E402  (the robot's stiffness is twice the human's)
 
 
 def skill(key, geometry, dt_demo=0.01):
     """Demonstration -> one DMP of motion and stiffness -> reference and human stiffness at the sim step."""
-    from jaxskill import dmp
-    from jaxskill.sim import band
+    from jaxskill.pipeline import band_skill
 
-    demo = band.demonstration(key, geometry, dt=dt_demo)
-    y = jnp.concatenate(band.smooth_demonstration(demo), axis=1)
-    model = dmp.fit(y, dt_demo, n_basis=50)
-    dt = 0.002
-    n = (y.shape[0] - 1) * int(round(dt_demo / dt)) + 1
-    x, _, _ = dmp.rollout(model, n, dt)
-    return demo, model, x, dt
+    sk = band_skill(key, geometry, dt_demo=dt_demo)
+    return sk.demo, sk.model, sk.reference, sk.dt
 
 
 def run(args):
-    from jaxskill import dmp
-    from jaxskill.sim import band, engine
+    from tqdm import tqdm
+
+    from jaxskill import pipeline, tune
+    from jaxskill.sim import band
 
     geometry = band.BandGeometry()
     key = jax.random.PRNGKey(args.seed)
     k_demo, k_var = jax.random.split(key)
     print("demonstration (camera path + sEMG stiffness) -> DMP ...", flush=True)
-    demo, model, x, dt = skill(k_demo, geometry)
-    arm = band.build(geometry)
-    path = x[:, :3]
-    d0 = band.initial_state(arm, path)
+    sk = pipeline.band_skill(k_demo, geometry)
+    demo, model, x, dt = sk
+    runner = pipeline.BandRunner(sk, geometry)  # compiled once for every task (the band rating is traced)
+    arm, path = runner.arm, sk.path
     b = args.batch
-    ku, kk, kp = jax.random.split(k_var, 3)
-    band_scale = jax.random.uniform(ku, (b,), minval=0.92, maxval=1.08)
-    stiff_scale = jax.random.uniform(kk, (b,), minval=0.92, maxval=1.08)
-    pole = geometry.pole_top + jax.random.uniform(kp, (b,), minval=-0.003, maxval=0.003)
-
-    def one(pounds, gain, bs, ss, pole_top):
-        scaled = dmp.scale_channels(model, gain * ROBOT_GAIN * ss, channels=[3, 4, 5])
-        xs, _, _ = dmp.rollout(scaled, path.shape[0], dt)
-        m = band.with_band(arm.model, band.band_stiffness(pounds, geometry) * bs)
-        return band.rollout(arm, m, d0, path, xs[:, 3:], geometry=geometry, pole_top=pole_top)
-
-    batched = engine.sharded_vmap(one, (None, None, 0, 0, 0))  # the batch split over the cores
-    nominal = jax.jit(one)
-    from tqdm import tqdm
+    var = tune.sample_variations(k_var, b, geometry)  # band stiffness, stiffness estimate +-8 %, pole +-3 mm
 
     results, runs = {}, {}
     for name, (pounds, gain) in tqdm(TASKS.items(), desc=f"band tasks x {b} variations", unit="task"):
-        r = batched(pounds, gain, band_scale, stiff_scale, pole)
-        nom = nominal(pounds, gain, 1.0, 1.0, geometry.pole_top)
-        runs[f"{name} ({pounds:g} lb, x{gain:g})"] = {"pos": nom.pos, "stiffness": nom.stiffness,
-                                                      "error": nom.error, "force": nom.force}
-        results[name] = {
-            "band_lb": pounds, "stiffness_gain": gain * ROBOT_GAIN, "paper": PAPER[name],
-            "success_rate": float(jnp.mean(r.success)), "margin_mm_mean": 1e3 * float(jnp.mean(r.margin)),
-            "margin_mm_min": 1e3 * float(jnp.min(r.margin)), "margin_mm_max": 1e3 * float(jnp.max(r.margin)),
-            "max_tracking_error_mm": 1e3 * float(jnp.mean(jnp.max(r.error, axis=1))),
-            "peak_band_force_N": float(jnp.mean(jnp.max(jnp.linalg.norm(r.force, axis=-1), axis=1))),
-            "peak_stiffness_z_N_per_m": float(jnp.max(nom.stiffness[:, 2])),
-            "nominal_success": bool(nom.success),
-        }
+        r, nom = runner.run(pounds, pipeline.stiffness_trajectory(sk, gain * ROBOT_GAIN), var)
+        runs[f"{name} ({pounds:g} lb, x{gain:g})"] = nom
+        results[name] = {"band_lb": pounds, "stiffness_gain": gain * ROBOT_GAIN, "paper": PAPER[name], **r}
     demo_t = np.arange(demo.position.shape[1]) * demo.dt
-    skill_fit = {"dmp_position_rmse_mm": 1e3 * float(jnp.sqrt(jnp.mean(
-                     (x[:: int(round(demo.dt / dt)), :3] - band.reference_path(geometry, demo.dt)) ** 2))),
-                 "batch": b}
+    skill_fit = {"dmp_position_rmse_mm": pipeline.position_rmse_mm(sk, geometry), "batch": b}
     tuning = None if args.no_tune else tuned_task(args, model, path, arm, geometry, jax.random.fold_in(key, 7))
     return (results, skill_fit, runs, (demo_t, demo.position[0], ROBOT_GAIN * demo.stiffness[0]), path, dt,
             tuning)
@@ -109,10 +79,10 @@ def tuned_task(args, model, path, arm, geometry, key):
     """The 20 lb band with a tuned stiffness profile vs the paper's doubling and two search baselines."""
     import time
 
-    from jaxskill import dmp, tune
+    from jaxskill import tune
+    from jaxskill.pipeline import stiffness_dmp
 
-    stiff = dmp.DMP(model.weights[3:], model.start[3:], model.goal[3:], model.tau, model.stiffness[3:],
-                    model.formulation, model.overlap)
+    stiff = stiffness_dmp(model)
     task = tune.make_task(path, stiff, pounds=20.0, geometry=geometry, robot_gain=ROBOT_GAIN, arm=arm)
     k_train, k_test = jax.random.split(key)
     train = tune.sample_variations(k_train, args.train, geometry)

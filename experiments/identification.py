@@ -164,27 +164,9 @@ def _plot_windows(path, ends, errors):
 
 
 def _plot(path, res, levels):
-    from jaxskill.plot import pyplot, save
+    from jaxskill.plot import emg_stiffness
 
-    plt = pyplot()
-
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharey=False)
-    s_line = np.linspace(0, 0.6, 50)
-    for a, ax in enumerate(axes):
-        ax.scatter(res.S.reshape(-1), res.K[..., a].reshape(-1), s=18, label="trials (identified K)")
-        ax.plot(s_line, res.emg_map.T_K[a] * s_line + res.emg_map.K0[a], label="fit K = T_K S + K0")
-        ax.plot(s_line, res.true_T_K[a] * s_line + res.true_K0[a], "--", label="ground truth")
-        paper = [PAPER_TABLE2["T_K"][a] * s + PAPER_TABLE2["K0"][a] for s in s_line]
-        ax.plot(s_line, paper, ":", color="gray", label="paper (Table 2)")
-        ax.set_title(f"{'XYZ'[a]} axis")
-        ax.set_xlabel("normalized sEMG S")
-        ax.set_ylabel("stiffness K (N/m)")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.suptitle("sEMG-to-endpoint-stiffness map (seed 000 Fig. 7 analog)")
-    fig.tight_layout()
-    save(fig, path)
-    plt.close(fig)
+    emg_stiffness(res, paper=PAPER_TABLE2, path=path)
 
 
 if __name__ == "__main__":

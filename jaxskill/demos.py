@@ -160,7 +160,7 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
 
 def loaded_demonstration(key, path, load, dt: float, *, arm: human.HumanArm | None = None, rest: float = 0.1,
                          peak: float = 0.7, lead: float = 0.15, emg_fs: float = 1000.0,
-                         camera_noise: float = 0.003) -> Demonstrations:
+                         camera_noise: float = 0.003, emg_map=None) -> Demonstrations:
     """One demonstration in which the demonstrator stiffens with the task's load (seed 000's elastic band).
 
     The co-contraction follows the load, ``rest + (peak - rest) * load / max(load)``, a ``lead`` s ahead
@@ -175,6 +175,9 @@ def loaded_demonstration(key, path, load, dt: float, *, arm: human.HumanArm | No
         load: ``(T,)`` the task's load (e.g. band tension, N); only its shape matters.
         dt: sample period, s.
         arm: demonstrator (default: the built-in subject).
+        emg_map: the sEMG-to-stiffness map to estimate the stiffness with (an
+            :class:`jaxskill.identify.EmgStiffnessMap`, e.g. identified by
+            :func:`jaxskill.protocols.zhang2025_protocol`); default: the subject's true map.
 
     Returns:
         :class:`Demonstrations` with one demonstration: ``position`` (noisy), ``velocity``, ``stiffness``
@@ -191,6 +194,10 @@ def loaded_demonstration(key, path, load, dt: float, *, arm: human.HumanArm | No
     q = jnp.asarray(human.POSTURE_ZHANG2025)
     t_k = jnp.diag(jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c).K)(0.0))
     k0 = jnp.diag(human.endpoint_impedance(arm, q, 0.0).K)
+    t_k_est, k0_est = (t_k, k0) if emg_map is None else (jnp.asarray(emg_map.T_K), jnp.asarray(emg_map.K0))
+    if t_k_est.shape != (3,) or k0_est.shape != (3,):
+        raise ValueError(f"emg_map must hold one (T_K, K0) per axis, shapes (3,), got {t_k_est.shape} and "
+                         f"{k0_est.shape}.")
     k_ref, k_emg, k_cam = jax.random.split(key, 3)
     from .protocols import reference_emg
 
@@ -202,7 +209,7 @@ def loaded_demonstration(key, path, load, dt: float, *, arm: human.HumanArm | No
     target = rest + (peak - rest) * load / max(float(load.max()), 1e-9)
     act = np.interp(t_e + lead, t, target)
     s_level, act_smooth = _emg_stiffness_level(k_emg, arm, jnp.asarray(act), emg_fs, rest_lvl, mvic_lvl)
-    stiff = np.stack([np.interp(t, t_e, np.asarray(t_k[i] * s_level + k0[i])) for i in range(3)], axis=1)
+    stiff = np.stack([np.interp(t, t_e, np.asarray(t_k_est[i] * s_level + k0_est[i])) for i in range(3)], axis=1)
     stiff_true = np.stack([np.interp(t, t_e, np.asarray(t_k[i] * act_smooth + k0[i])) for i in range(3)], axis=1)
     seen = path + camera_noise * np.asarray(jax.random.normal(k_cam, path.shape))
     one = lambda a: jnp.asarray(a)[None]  # noqa: E731

@@ -39,7 +39,7 @@ from jaxtyping import Array, Float
 
 from ._checks import as_float_array, check_choice, check_finite, check_positive, is_concrete
 
-__all__ = ["DMP", "fit", "rollout", "basis", "phase", "scale_channels", "FORMULATIONS"]
+__all__ = ["DMP", "fit", "rollout", "basis", "phase", "scale_channels", "save", "load", "FORMULATIONS"]
 
 FORMULATIONS = ("park", "ijspeert", "movement_primitives")
 _ALPHA_Z = -math.log(0.01)
@@ -304,3 +304,54 @@ def rollout(dmp: DMP, n_steps: int, dt: float, *, start=None, goal=None, tau=Non
     s_b = s_out.reshape((-1,) + (1,) * start.ndim)
     xdd = acc(x, xd, s_b, f_out)
     return x, xd, xdd
+
+
+def save(dmp: DMP, path, **extra) -> None:
+    """Write a DMP (unbatched or batched) to ``path`` (.npz, atomically); ``extra`` arrays or strings
+    (e.g. ``channels``, ``dt``) are stored beside it. :func:`load` reads it back."""
+    import os
+
+    from .io import atomic_write
+
+    arrays = {"weights": np.asarray(dmp.weights), "start": np.asarray(dmp.start), "goal": np.asarray(dmp.goal),
+              "tau": np.asarray(dmp.tau), "stiffness": np.asarray(dmp.stiffness),
+              "formulation": np.asarray(dmp.formulation), "overlap": np.asarray(float(dmp.overlap))}
+    clash = set(extra) & set(arrays)
+    if clash:
+        raise ValueError(f"extra entries {sorted(clash)} would overwrite the DMP's own fields.")
+    arrays.update({k: np.asarray(v) for k, v in extra.items()})
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.chmod(tmp, 0o644)
+
+    atomic_write(path, write)
+
+
+def load(path):
+    """Read a DMP written by :func:`save`. Returns ``(dmp, extra)`` with ``extra`` the other entries.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not a saved DMP (a field missing or an unknown formulation).
+    """
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"DMP file not found: {path}")
+    try:
+        data = dict(np.load(path, allow_pickle=False))
+    except Exception as err:
+        raise ValueError(f"{path}: not a readable .npz file ({err}).") from err
+    need = ("weights", "start", "goal", "tau", "stiffness", "formulation", "overlap")
+    missing = [k for k in need if k not in data]
+    if missing:
+        raise ValueError(f"{path}: not a saved DMP, missing {missing}.")
+    formulation = str(data.pop("formulation"))
+    check_choice("formulation", formulation, set(FORMULATIONS))
+    model = DMP(jnp.asarray(data.pop("weights")), jnp.asarray(data.pop("start")), jnp.asarray(data.pop("goal")),
+                jnp.asarray(data.pop("tau")), jnp.asarray(data.pop("stiffness")), formulation,
+                float(data.pop("overlap")))
+    return model, data

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["dmp_reproduction", "gmm_ellipses", "hsmm_states", "loss_curves", "parity", "segmentation", "alignment",
-           "stiffness_generalization", "save", "pyplot"]
+           "stiffness_generalization", "emg_stiffness", "save", "pyplot"]
 
 
 def pyplot():
@@ -298,4 +298,33 @@ def stiffness_generalization(profiles: dict, boundaries, dt: float, *, ylabel="s
     fig.tight_layout()
     if path is not None:
         save(fig, path)
+    return fig
+
+
+def emg_stiffness(res, *, paper=None, path=None):
+    """Seed 000 Fig. 7 analog: per axis the identified K of each trial against its sEMG level ``S``, the
+    fitted map ``K = T_K S + K0`` and the true one. ``res``: a :class:`jaxskill.protocols.ProtocolResult`
+    (numpy or JAX arrays); ``paper``: optionally ``{"T_K": (3,), "K0": (3,)}`` drawn dotted."""
+    plt = pyplot()
+    S, K = np.asarray(res.S), np.asarray(res.K)
+    t_k, k0 = np.asarray(res.emg_map.T_K), np.asarray(res.emg_map.K0)
+    true_t_k, true_k0 = np.asarray(res.true_T_K), np.asarray(res.true_K0)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharey=False)
+    s_line = np.linspace(0, 0.6, 50)
+    for a, ax in enumerate(axes):
+        ax.scatter(S.reshape(-1), K[..., a].reshape(-1), s=18, label="trials (identified K)")
+        ax.plot(s_line, t_k[a] * s_line + k0[a], label="fit K = T_K S + K0")
+        ax.plot(s_line, true_t_k[a] * s_line + true_k0[a], "--", label="ground truth")
+        if paper is not None:
+            ax.plot(s_line, paper["T_K"][a] * s_line + paper["K0"][a], ":", color="gray", label="paper (Table 2)")
+        ax.set_title(f"{'XYZ'[a]} axis")
+        ax.set_xlabel("normalized sEMG S")
+        ax.set_ylabel("stiffness K (N/m)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("sEMG-to-endpoint-stiffness map (seed 000 Fig. 7 analog)")
+    fig.tight_layout()
+    if path:
+        save(fig, path)
+        plt.close(fig)
     return fig

@@ -201,11 +201,12 @@ def smooth_demonstration(demo):
 
 
 def demonstration(key, geometry: BandGeometry = BandGeometry(), *, dt: float = 0.01, pounds: float = 10.0,
-                  arm=None):
+                  arm=None, emg_map=None):
     """Seed 000's demonstration: the synthetic human carries the band along :func:`reference_path`,
     relaxed until the band is taut and stiffening with its tension (:func:`jaxskill.demos.loaded_demonstration`).
-    The hand path is in the robot's frame (the camera-to-robot calibration is taken as known)."""
+    The hand path is in the robot's frame (the camera-to-robot calibration is taken as known). ``emg_map``:
+    the sEMG-to-stiffness map the stiffness is estimated with (default: the subject's true one)."""
     path = reference_path(geometry, dt)
     length = jnp.linalg.norm(path - jnp.asarray(geometry.anchor), axis=1)
     tension = band_stiffness(pounds, geometry) * jnp.maximum(length - geometry.rest_length, 0.0)
-    return loaded_demonstration(key, path, tension, dt, arm=arm)
+    return loaded_demonstration(key, path, tension, dt, arm=arm, emg_map=emg_map)

@@ -1,0 +1,370 @@
+"""Seed 000 end to end on a synthetic human: identification -> sEMG map -> demonstration -> DMP -> robot.
+
+:func:`run` chains the library's pieces:
+
+1. the perturbation experiment and endpoint-impedance identification
+   (:func:`jaxskill.protocols.zhang2025_protocol`: sin^2 perturbations at 10/30/50 % activation, B and K per
+   axis by least squares);
+2. the sEMG-to-stiffness map ``K = T_K S + K0`` fitted on those trials (eq. 8);
+3. an elastic-band demonstration (:func:`jaxskill.sim.band.demonstration`): a noisy camera hand path and
+   sEMG, turned into stiffness by the *identified* map;
+4. one DMP of motion and stiffness (:func:`band_skill`);
+5. reproduction on the UR5 in MJX with the 10 lb band (admittance, robot stiffness twice the human's);
+6. generalization to a heavier band (default 20 lb) with the original, doubled (the paper's rule) and
+   gradient-tuned (:mod:`jaxskill.tune`) stiffness profiles (:func:`band_generalization`).
+
+It writes ``OUT/report.md`` (tables and figures), ``OUT/results.json`` (atomically) and the figures.
+The band helpers (:func:`band_skill`, :class:`BandRunner`, :func:`band_generalization`) are shared with
+``experiments/elastic_band.py`` and the ``jaxskill tune`` command.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["ROBOT_GAIN", "BandSkill", "band_skill", "stiffness_dmp", "stiffness_trajectory", "BandRunner",
+           "band_generalization", "Sizes", "SIZES", "run", "report_markdown", "PLOTS"]
+
+ROBOT_GAIN = 2.0  # the robot's stiffness is twice the human's (seed 000, section 3.2)
+PLOTS = {"emg_stiffness.png": "sEMG-to-stiffness map (seed 000 Fig. 7 analog)",
+         "fig10_reproduction.png": "reproduction with the 10 lb band (seed 000 Fig. 10 analog)",
+         "fig11_generalization.png": "generalization: original, doubled and tuned stiffness (Fig. 11 analog)",
+         "tuning_loss.png": "tuning loss per Adam step"}
+
+
+class BandSkill(NamedTuple):
+    """The learned band skill: the demonstration, the motion + stiffness DMP (6 channels: X, Y, Z
+    position, X, Y, Z human stiffness), its rollout ``reference (T, 6)`` at the sim step ``dt``."""
+
+    demo: object
+    model: object
+    reference: jax.Array
+    dt: float
+
+    @property
+    def path(self):
+        return self.reference[:, :3]
+
+
+def band_skill(key, geometry=None, *, arm=None, emg_map=None, dt_demo: float = 0.01, dt: float = 0.002,
+               n_basis: int = 50) -> BandSkill:
+    """Demonstration (camera path + sEMG stiffness, estimated by ``emg_map`` or the true map) -> smoothing
+    -> one DMP of motion and stiffness -> reference and human stiffness at the sim step ``dt``."""
+    from . import dmp
+    from .sim import band
+
+    geometry = band.BandGeometry() if geometry is None else geometry
+    demo = band.demonstration(key, geometry, dt=dt_demo, arm=arm, emg_map=emg_map)
+    y = jnp.concatenate(band.smooth_demonstration(demo), axis=1)
+    model = dmp.fit(y, dt_demo, n_basis=n_basis)
+    n = (y.shape[0] - 1) * int(round(dt_demo / dt)) + 1
+    x, _, _ = dmp.rollout(model, n, dt)
+    return BandSkill(demo, model, x, dt)
+
+
+def stiffness_dmp(model):
+    """The 3 stiffness channels (3:6) of a motion + stiffness DMP, as a DMP of their own."""
+    from . import dmp
+
+    return dmp.DMP(model.weights[3:], model.start[3:], model.goal[3:], model.tau, model.stiffness[3:],
+                   model.formulation, model.overlap)
+
+
+def stiffness_trajectory(skill: BandSkill, gain: float):
+    """The robot's stiffness ``(T, 3)``: the stiffness DMP scaled by ``gain`` (seed 000 doubles it) rolled out."""
+    from . import dmp
+
+    scaled = dmp.scale_channels(skill.model, gain, channels=[3, 4, 5])
+    xs, _, _ = dmp.rollout(scaled, skill.reference.shape[0], skill.dt)
+    return xs[:, 3:]
+
+
+def position_rmse_mm(skill: BandSkill, geometry=None) -> float:
+    """RMSE of the DMP's reference path against the true (noise-free) demonstrated path, mm."""
+    from .sim import band
+
+    geometry = band.BandGeometry() if geometry is None else geometry
+    dt_demo = skill.demo.dt
+    sub = skill.reference[:: int(round(dt_demo / skill.dt)), :3]
+    return 1e3 * float(jnp.sqrt(jnp.mean((sub - band.reference_path(geometry, dt_demo)) ** 2)))
+
+
+class BandRunner:
+    """Batched (sharded over the devices) and nominal MJX band rollouts of a skill's path for any band
+    rating, stiffness trajectory and damping ratio: compiled once, shared by every task."""
+
+    def __init__(self, skill: BandSkill, geometry=None, arm=None):
+        from .sim import band, engine
+
+        self.geometry = band.BandGeometry() if geometry is None else geometry
+        self.arm = band.build(self.geometry) if arm is None else arm
+        self.skill = skill
+        path = skill.path
+        d0 = band.initial_state(self.arm, path)
+        geo, a = self.geometry, self.arm
+
+        def one(pounds, stiffness, damping_ratio, bs, ss, pole_top):
+            m = band.with_band(a.model, band.band_stiffness(pounds, geo) * bs)
+            return band.rollout(a, m, d0, path, stiffness * ss, geometry=geo, pole_top=pole_top,
+                                damping_ratio=damping_ratio)
+
+        self._batched = engine.sharded_vmap(one, (None, None, None, 0, 0, 0))
+        self._nominal = jax.jit(one)
+
+    def run(self, pounds, stiffness, var, damping_ratio=1.0):
+        """Roll out over the variations ``var`` (:class:`jaxskill.tune.Variations`) and once nominally.
+        Returns ``(summary dict, nominal dict of pos, stiffness, error, force)``."""
+        pounds, zeta = jnp.asarray(pounds, float), jnp.asarray(damping_ratio, float)
+        r = self._batched(pounds, stiffness, zeta, var.band_scale, var.stiffness_scale, var.pole_top)
+        nom = self._nominal(pounds, stiffness, zeta, 1.0, 1.0, self.geometry.pole_top)
+        summary = {
+            "band_lb": float(pounds), "variations": int(r.margin.shape[0]),
+            "success_rate": float(jnp.mean(r.success)), "margin_mm_mean": 1e3 * float(jnp.mean(r.margin)),
+            "margin_mm_min": 1e3 * float(jnp.min(r.margin)), "margin_mm_max": 1e3 * float(jnp.max(r.margin)),
+            "max_tracking_error_mm": 1e3 * float(jnp.mean(jnp.max(r.error, axis=1))),
+            "peak_band_force_N": float(jnp.mean(jnp.max(jnp.linalg.norm(r.force, axis=-1), axis=1))),
+            "mean_stiffness_N_per_m": float(jnp.mean(r.stiffness)),
+            "peak_stiffness_z_N_per_m": float(jnp.max(nom.stiffness[:, 2])),
+            "damping_ratio": float(zeta), "nominal_success": bool(nom.success),
+        }
+        runs = {"pos": np.asarray(nom.pos), "stiffness": np.asarray(nom.stiffness), "error": np.asarray(nom.error),
+                "force": np.asarray(nom.force)}
+        return summary, runs
+
+
+def band_generalization(runner: BandRunner, key, *, pounds: float = 20.0, n_train: int = 8, n_test: int = 32,
+                        steps: int = 20, learning_rate: float = 0.1, progress: bool = True):
+    """The heavier band with the original (x1), doubled (x2, the paper's rule) and tuned stiffness.
+
+    The tuned profile (:func:`jaxskill.tune.tune`: per-axis scale, goal, forcing weights and damping
+    ratio by Adam from the doubled one) is fitted on ``n_train`` variations; all three are rolled out on
+    the same ``n_test`` held-out ones by the runner. Returns ``(rows, nominal runs, tuning info)``.
+    """
+    from . import tune
+
+    skill, geometry = runner.skill, runner.geometry
+    task = tune.make_task(skill.path, stiffness_dmp(skill.model), pounds=pounds, geometry=geometry,
+                          robot_gain=ROBOT_GAIN, arm=runner.arm)
+    k_train, k_test = jax.random.split(key)
+    train = tune.sample_variations(k_train, n_train, geometry)
+    test = tune.sample_variations(k_test, n_test, geometry)
+    t0 = time.perf_counter()
+    res = tune.tune(task, train, steps=steps, learning_rate=learning_rate, init=tune.init_params(task, scale=2.0),
+                    progress=progress)
+    t_tune = time.perf_counter() - t0
+    profiles = {"original (x1)": (stiffness_trajectory(skill, ROBOT_GAIN), 1.0),
+                "doubled (x2, paper)": (stiffness_trajectory(skill, 2 * ROBOT_GAIN), 1.0),
+                "tuned (Adam)": (tune.stiffness_profile(task, res.profile), res.profile.damping_ratio)}
+    rows, runs = {}, {}
+    for name, (k, zeta) in profiles.items():
+        rows[name], runs[f"{name}, {pounds:g} lb"] = runner.run(pounds, k, test, zeta)
+    rows["tuned (Adam)"].update({"scale_xyz": [round(float(v), 3) for v in res.profile.scale],
+                                 "rollouts": int(res.rollouts)})
+    info = {"train_variations": n_train, "held_out_variations": n_test, "steps": steps,
+            "learning_rate": learning_rate, "rollouts": int(res.rollouts), "seconds": round(t_tune, 1),
+            "loss_history": [float(v) for v in res.loss], "grad_all_finite": bool(np.all(res.grad_finite)),
+            "train_success_rate": float(res.success_rate)}
+    return rows, runs, info
+
+
+class Sizes(NamedTuple):
+    """Problem sizes: identification trials per level and their length (s), band variations per task,
+    tuning training variations and Adam steps."""
+
+    n_trials: int
+    duration: float
+    n_test: int
+    n_train: int
+    steps: int
+
+
+SIZES = {"default": Sizes(3, 30.0, 32, 8, 20), "quick": Sizes(1, 15.0, 8, 2, 4)}
+
+
+def _progress(step, total, msg, t_start):
+    print(f"[{step}/{total}] {msg} (t = {time.perf_counter() - t_start:.0f} s)", flush=True)
+
+
+def run(out, *, seed: int = 0, band_lb: float = 20.0, quick: bool = False, sizes: Sizes | None = None,
+        subject=None) -> dict:
+    """Run the whole pipeline on ``subject`` (default: the built-in human) and write ``out``.
+
+    Returns the results dict (also in ``OUT/results.json``).
+    """
+    from . import human, io, plot, protocols, tune
+    from .sim import band
+
+    if not band_lb > 0:
+        raise ValueError(f"--band must be a positive rating in pounds, got {band_lb!r}.")
+    sizes = sizes or SIZES["quick" if quick else "default"]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    timings = {}
+    total = 6
+    arm = human.default_subject() if subject is None else subject
+    key = jax.random.PRNGKey(seed)
+    k_id, k_demo, k_var, k_gen = jax.random.split(key, 4)
+
+    _progress(1, total, f"perturbation experiment + identification: 3 levels x {sizes.n_trials} trials x "
+                        f"{sizes.duration:g} s (compiling + simulating)", t_start)
+    t0 = time.perf_counter()
+    res = jax.jit(lambda k: protocols.zhang2025_protocol(k, arm, n_trials=sizes.n_trials,
+                                                         duration=sizes.duration))(k_id)
+    res = jax.tree.map(np.asarray, res)
+    timings["identification"] = time.perf_counter() - t0
+    ok = np.isfinite(res.K)
+    K = np.where(ok, res.K, 0).sum(1) / np.maximum(ok.sum(1), 1)
+    B = np.where(ok, res.B, 0).sum(1) / np.maximum(ok.sum(1), 1)
+    K[ok.sum(1) == 0] = np.nan
+    B[ok.sum(1) == 0] = np.nan
+    levels = [0.1, 0.3, 0.5]
+    ident = {"levels": levels, "K": K.tolist(), "B": B.tolist(), "true_K": res.true_K.tolist(),
+             "true_B": res.true_B.tolist(), "accepted_windows": res.count.sum(1).tolist(),
+             "K_max_rel_error": float(np.nanmax(np.abs(K / res.true_K - 1))),
+             "B_max_rel_error": float(np.nanmax(np.abs(B / res.true_B - 1)))}
+
+    _progress(2, total, "sEMG-to-stiffness map K = T_K S + K0", t_start)
+    emg = {"T_K": res.emg_map.T_K.tolist(), "K0": res.emg_map.K0.tolist(), "r2": res.emg_map.r2.tolist(),
+           "true_T_K": res.true_T_K.tolist(), "true_K0": res.true_K0.tolist(), "S": res.S.mean(1).tolist()}
+    plot.emg_stiffness(res, path=out / "emg_stiffness.png")
+
+    _progress(3, total, "elastic-band demonstration (camera + sEMG, identified map) -> motion + stiffness DMP",
+              t_start)
+    t0 = time.perf_counter()
+    geometry = band.BandGeometry()
+    skill = band_skill(k_demo, geometry, arm=arm, emg_map=res.emg_map)
+    demo = skill.demo
+    est, true = np.asarray(demo.stiffness[0]), np.asarray(demo.true_stiffness[0])
+    emg["demo_stiffness_rmse_N_per_m"] = np.sqrt(np.mean((est - true) ** 2, axis=0)).tolist()
+    emg["demo_stiffness_rel_rmse"] = float(np.sqrt(np.mean((est - true) ** 2)) / np.mean(true))
+    # the same sEMG level through the true map: what the sEMG alone costs, without the identification
+    s_level = (est - res.emg_map.K0) / res.emg_map.T_K
+    via_true = s_level * res.true_T_K + res.true_K0
+    emg["demo_stiffness_rel_rmse_true_map"] = float(np.sqrt(np.mean((via_true - true) ** 2)) / np.mean(true))
+    skill_fit = {"dmp_position_rmse_mm": position_rmse_mm(skill, geometry), "n_basis": int(skill.model.n_basis),
+                 "duration_s": float(skill.model.tau), "demo_samples": int(demo.position.shape[1])}
+    timings["demonstration_dmp"] = time.perf_counter() - t0
+
+    _progress(4, total, f"reproduction in MJX, 10 lb band, {sizes.n_test} variations (compiling + simulating)",
+              t_start)
+    t0 = time.perf_counter()
+    runner = BandRunner(skill, geometry)
+    test = tune.sample_variations(k_var, sizes.n_test, geometry)
+    repro, repro_run = runner.run(10.0, stiffness_trajectory(skill, ROBOT_GAIN), test)
+    timings["reproduction"] = time.perf_counter() - t0
+
+    _progress(5, total, f"generalization to the {band_lb:g} lb band: tuning ({sizes.steps} Adam steps x "
+                        f"{sizes.n_train} variations), then original / doubled / tuned on {sizes.n_test}", t_start)
+    t0 = time.perf_counter()
+    rows, gen_runs, tuning = band_generalization(runner, k_gen, pounds=band_lb, n_train=sizes.n_train,
+                                                 n_test=sizes.n_test, steps=sizes.steps)
+    timings["generalization"] = time.perf_counter() - t0
+
+    _progress(6, total, "figures, report.md, results.json", t_start)
+    t = np.arange(skill.reference.shape[0]) * skill.dt
+    demo_t = np.arange(demo.position.shape[1]) * demo.dt
+    plot.admittance_tracking(t, skill.path, {"reproduction (10 lb, x2)": repro_run},
+                             demo=(demo_t, demo.position[0], ROBOT_GAIN * demo.stiffness[0]),
+                             path=out / "fig10_reproduction.png")
+    plot.admittance_tracking(t, skill.path, gen_runs, path=out / "fig11_generalization.png")
+    _plot_loss(out / "tuning_loss.png", tuning["loss_history"])
+    tasks = {"reproduction (10 lb, x1)": repro, **{f"{k}, {band_lb:g} lb": v for k, v in rows.items()}}
+    timings["total"] = time.perf_counter() - t_start
+    results = {"seed": seed, "band_lb": band_lb, "quick": quick, "sizes": sizes._asdict(),
+               "identification": ident, "emg_map": emg, "skill": skill_fit, "tasks": tasks, "tuning": tuning,
+               "seconds": {k: round(v, 1) for k, v in timings.items()}, "plots": list(PLOTS)}
+    io.atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(report_markdown(results)))
+    io.atomic_write(out / "results.json", lambda tmp: Path(tmp).write_text(json.dumps(results, indent=2)))
+    return results
+
+
+def _plot_loss(path, loss):
+    from .plot import pyplot, save
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.plot(np.arange(len(loss)), loss, "o-")
+    ax.set_xlabel("Adam step")
+    ax.set_ylabel("training loss")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save(fig, path)
+    plt.close(fig)
+
+
+def _f(v, fmt=".1f"):
+    return "nan" if v is None or not np.isfinite(v) else format(v, fmt)
+
+
+def report_markdown(r: dict) -> str:
+    """The report: identification vs truth, the sEMG map, the skill fit, the band tasks, the figures."""
+    idn, emg = r["identification"], r["emg_map"]
+    lines = [f"# jaxskill pipeline (seed {r['seed']}{', quick' if r['quick'] else ''})", "",
+             "Built-in synthetic human -> perturbation experiment -> endpoint impedance -> sEMG-to-stiffness map "
+             f"-> elastic-band demonstration -> DMP -> UR5 in MJX (10 lb band) -> {r['band_lb']:g} lb band.", "",
+             "## Identification vs truth", "",
+             f"3 activation levels x {r['sizes']['n_trials']} trials x {r['sizes']['duration']:g} s of sin^2 "
+             "perturbations; K in N/m, B in N s/m.", "",
+             "| level | source | K_x | K_y | K_z | B_x | B_y | B_z | accepted windows |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for i, lv in enumerate(idn["levels"]):
+        lines.append(f"| {lv:.0%} | identified | " + " | ".join(_f(v) for v in idn["K"][i] + idn["B"][i])
+                     + f" | {sum(idn['accepted_windows'][i])} |")
+        lines.append(f"| {lv:.0%} | truth | " + " | ".join(_f(v) for v in idn["true_K"][i] + idn["true_B"][i])
+                     + " | |")
+    lines += ["", f"Max relative error: K {idn['K_max_rel_error']:.1%}, B {idn['B_max_rel_error']:.1%}.", "",
+              "## sEMG-to-stiffness map K = T_K S + K0", "",
+              "| axis | T_K fit | T_K true | K0 fit | K0 true | R^2 | demo stiffness RMSE (N/m) |",
+              "|---|---|---|---|---|---|---|"]
+    for a, ax in enumerate("XYZ"):
+        lines.append(f"| {ax} | {_f(emg['T_K'][a])} | {_f(emg['true_T_K'][a])} | {_f(emg['K0'][a])} | "
+                     f"{_f(emg['true_K0'][a])} | {_f(emg['r2'][a], '.3f')} | "
+                     f"{_f(emg['demo_stiffness_rmse_N_per_m'][a])} |")
+    sk = r["skill"]
+    lines += ["", f"Demonstration stiffness (sEMG through the identified map) vs the demonstrator's true stiffness: "
+                  f"relative RMSE {emg['demo_stiffness_rel_rmse']:.1%} (through the true map: "
+                  f"{emg['demo_stiffness_rel_rmse_true_map']:.1%}, the sEMG estimate's own error).", "",
+              "## Skill (DMP of motion and stiffness)", "",
+              f"{sk['n_basis']} kernels, {sk['duration_s']:.2f} s; DMP reference vs true hand path RMSE "
+              f"{sk['dmp_position_rmse_mm']:.1f} mm (the camera sees it with 3 mm noise).", "",
+              "## Band tasks", "",
+              f"Each on {r['sizes']['n_test']} held-out variations (band stiffness +-8 %, stiffness estimate +-8 %, "
+              "pole height +-3 mm). The robot's stiffness is twice the demonstrated human's (seed 000); x1 / x2 "
+              "scale that stiffness DMP: 'original' keeps it, 'doubled' is the paper's rule for the heavier band, "
+              "'tuned' is Adam on scale, goal, forcing weights and damping ratio through the MJX "
+              f"rollouts ({r['tuning']['steps']} steps on {r['tuning']['train_variations']} training variations).",
+              "", "| task | success | margin mm mean (min) | peak band force N | mean stiffness N/m | "
+                  "max tracking error mm | damping ratio |", "|---|---|---|---|---|---|---|"]
+    for name, t in r["tasks"].items():
+        lines.append(f"| {name} | {t['success_rate']:.0%} | {_f(t['margin_mm_mean'])} ({_f(t['margin_mm_min'])}) | "
+                     f"{_f(t['peak_band_force_N'])} | {_f(t['mean_stiffness_N_per_m'], '.0f')} | "
+                     f"{_f(t['max_tracking_error_mm'])} | {t['damping_ratio']:.2f} |")
+    lines += ["", "## Figures", ""]
+    for name, caption in PLOTS.items():
+        lines += [f"![{caption}]({name})", "", f"*{caption}* (`{name}`)", ""]
+    secs = r["seconds"]
+    lines += ["## Wall time", "", " | ".join(f"{k} {v:.0f} s" for k, v in secs.items()), ""]
+    return "\n".join(lines)
+
+
+def summary_lines(r: dict) -> list[str]:
+    """A short text summary for the terminal."""
+    idn, emg = r["identification"], r["emg_map"]
+    lines = [f"identification: max rel. error K {idn['K_max_rel_error']:.1%}, B {idn['B_max_rel_error']:.1%}; "
+             f"sEMG map T_K {[round(v) for v in emg['T_K']]} (true {[round(v) for v in emg['true_T_K']]}) N/m",
+             f"skill: DMP path RMSE {r['skill']['dmp_position_rmse_mm']:.1f} mm; demo stiffness rel. RMSE "
+             f"{emg['demo_stiffness_rel_rmse']:.1%} (true map: {emg['demo_stiffness_rel_rmse_true_map']:.1%})",
+             f"{'task':<34}{'success':>8}{'min margin mm':>15}{'peak F N':>10}{'mean K N/m':>12}"]
+    for name, t in r["tasks"].items():
+        lines.append(f"{name:<34}{t['success_rate']:>8.0%}{_f(t['margin_mm_min']):>15}"
+                     f"{_f(t['peak_band_force_N']):>10}{_f(t['mean_stiffness_N_per_m'], '.0f'):>12}")
+    lines.append(f"total {r['seconds']['total']:.0f} s")
+    return lines
