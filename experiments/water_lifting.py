@@ -68,7 +68,8 @@ def run_segmentation(args, demos):
 
     t0 = time.perf_counter()
     res = segment.segment(jax.random.PRNGKey(args.seed + 1), demos.observations(), lengths=demos.lengths,
-                          fs=demos.fs, n_chains=args.chains, n_sweeps=args.sweeps, progress=True)
+                          fs=demos.fs, n_chains=args.chains, n_sweeps=args.sweeps, ar_order=args.ar_order,
+                          chain_batch=args.chain_batch, progress=True)
     seconds = time.perf_counter() - t0
     lengths = np.asarray(demos.lengths)
     true, found = np.asarray(demos.labels), np.asarray(res.labels)
@@ -201,6 +202,10 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--chains", type=int, default=None, help="MCMC chains (default 10; quick 4)")
     parser.add_argument("--sweeps", type=int, default=None, help="MCMC sweeps per chain (default 500; quick 150)")
+    parser.add_argument("--ar-order", type=int, default=1,
+                        help="VAR order of the features (seed 002: 1; 2 scores the true labels higher, see NOTES)")
+    parser.add_argument("--chain-batch", type=int, default=None,
+                        help="chains per vmapped call (XLA:CPU stalls on >= 8 chains at --ar-order 2: use 5)")
     parser.add_argument("--gtw-iter", type=int, default=10, help="GTW alternations")
     parser.add_argument("--quick", action="store_true", help="CI size: fewer chains and sweeps")
     parser.add_argument("--no-sim", action="store_true", help="skip the MJX lift")

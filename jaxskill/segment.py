@@ -1125,7 +1125,7 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
             k0: float = 0.1, s0: float = 0.75, nu0: float | None = None, random_walk: bool = True,
             target_fs: float = 20.0, smooth: float | None = 0.05, min_duration: float = 1.0,
             birth_window: float = 1.0, init_features: int = 3, tempering: float | None = None, chunk: int = 50,
-            progress: bool = False) -> SegmentResult:
+            chain_batch: int | None = None, progress: bool = False) -> SegmentResult:
     """Segment demonstrations with the BP-AR-HMM (seed 002 eq. 1-7) by MCMC over ``n_chains`` chains.
 
     The sampler is jitted (chunks of ``lax.scan`` sweeps, chains by ``vmap``); a second call with the same
@@ -1154,14 +1154,19 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
             chains form a parallel-tempering ladder ``beta_c = beta_min^(c / (C - 1))`` (chain 0 at the
             posterior) with replica exchange after every sweep; the traces are then per temperature.
         chunk: at most this many sweeps per compiled call (the progress bar updates between calls).
+        chain_batch: run the independent chains this many at a time (default: all in one vmapped call).
+            XLA:CPU of jaxlib 0.10.2 was seen to stall on 8 or more vmapped chains with ``ar_order = 2``
+            (6 ran in seconds); pass e.g. 5 there. Not with ``tempering`` (replicas exchange states).
         progress: show a tqdm progress bar.
 
     Returns:
         :class:`SegmentResult` of the chain whose best sample has the highest collapsed score
         ``log p(y, z, F)`` (Fox's and seed 002's choice of the run with the highest log likelihood).
     """
+    chain_batch = n_chains if chain_batch is None else chain_batch
     for name, v in (("n_features", n_features), ("n_chains", n_chains), ("n_sweeps", n_sweeps),
-                    ("init_features", init_features), ("chunk", chunk), ("ar_order", ar_order)):
+                    ("init_features", init_features), ("chunk", chunk), ("ar_order", ar_order),
+                    ("chain_batch", chain_batch)):
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
             raise ValueError(f"{name} must be a positive integer, got {v!r}.")
     if init_features > n_features:
@@ -1173,6 +1178,9 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
             raise ValueError(f"{name} must be a non-negative finite number, got {v!r}.")
     if tempering is not None and not 0.0 < tempering < 1.0:
         raise ValueError(f"tempering must be None or a number in (0, 1), got {tempering!r}.")
+    if tempering is not None and chain_batch < n_chains:
+        raise ValueError(f"chain_batch must be n_chains = {n_chains} with tempering (the replicas exchange "
+                         f"states), got {chain_batch}.")
     pre = preprocess(demos, fs, lengths=lengths, target_fs=target_fs, smooth=smooth, ar_order=ar_order)
     n, t, d = pre.data.shape
     if nu0 is not None and not nu0 > d - 1:
@@ -1188,31 +1196,40 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
     k_init, k_run = jax.random.split(key)
     states = _init_chains(cfg, prior, data, jax.random.split(k_init, n_chains))
     step = _largest_divisor(int(n_sweeps), int(chunk))
-    keys = jax.random.split(k_run, n_sweeps)
     if tempering is None or n_chains == 1:
         betas = np.ones(n_chains)
     else:
         betas = float(tempering) ** (np.arange(n_chains) / (n_chains - 1))
     betas = jnp.asarray(betas, dtype)
-    lls, scores, swaps = [], [], []
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=n_sweeps, desc="BP-AR-HMM sweeps")
-    for c in range(n_sweeps // step):
-        sl = slice(c * step, (c + 1) * step)
-        states, (ll, sc, sw) = _run_chunk(cfg, tempering is not None, prior, data, states, keys[sl], betas,
-                                          jnp.asarray(c * step))
-        lls.append(ll)
-        scores.append(sc)
-        swaps.append(sw)
-        if bar is not None:
-            bar.update(step)
+        bar = tqdm(total=n_sweeps * n_chains, desc="BP-AR-HMM sweeps x chains")
+    groups, lls, scores = [], [], []
+    for g0 in range(0, n_chains, chain_batch):
+        sl_c = slice(g0, min(g0 + chain_batch, n_chains))
+        group = jax.tree.map(lambda x, sl_c=sl_c: x[sl_c], states)
+        # the first group keeps k_run, so results with one group do not depend on chain_batch
+        keys = jax.random.split(k_run if g0 == 0 else jax.random.fold_in(k_run, g0), n_sweeps)
+        g_ll, g_sc = [], []
+        for c in range(n_sweeps // step):
+            sl = slice(c * step, (c + 1) * step)
+            group, (ll, sc, _) = _run_chunk(cfg, tempering is not None, prior, data, group, keys[sl],
+                                            betas[sl_c], jnp.asarray(c * step))
+            g_ll.append(ll)
+            g_sc.append(sc)
+            if bar is not None:
+                jax.block_until_ready(sc)  # the bar shows finished work, not dispatched work
+                bar.update(step * (sl_c.stop - sl_c.start))
+        groups.append(group)
+        lls.append(jnp.concatenate(g_ll, axis=1))
+        scores.append(jnp.concatenate(g_sc, axis=1))
     if bar is not None:
         bar.close()
-    ll = jnp.concatenate(lls, axis=1)
-    sc = jnp.concatenate(scores, axis=1)
+    states = jax.tree.map(lambda *xs: jnp.concatenate(xs), *groups)
+    ll = jnp.concatenate(lls, axis=0)
+    sc = jnp.concatenate(scores, axis=0)
     best = int(jnp.argmax(states.best_score))
     d_min = max(1, int(round(min_duration * pre.fs)))
     out = _finish(cfg, d_min, prior, data, states.best_f[best], states.best_z[best])

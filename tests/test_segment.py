@@ -232,6 +232,18 @@ def test_segment_recovers_switching_var(var_result):
 
 
 @pytest.mark.slow  # an MCMC run (kept out of make test's 15-minute budget)
+def test_segment_in_chain_batches(var_result):
+    """Chains run two at a time (the XLA:CPU stall workaround) still recover the behaviours, and the
+    traces cover every chain."""
+    demos, labels, _ = var_result
+    res = S.segment(jax.random.PRNGKey(0), demos, chain_batch=2, **SMALL)
+    pred = [np.asarray(res.labels[i, : len(lab)]) for i, lab in enumerate(labels)]
+    assert S.hamming_error(labels, pred) <= 0.10
+    assert res.log_score.shape == (4, 150) and 0 <= res.best_chain < 4
+    assert float(res.log_score[res.best_chain].max()) == float(np.asarray(res.log_score).max())
+
+
+@pytest.mark.slow  # an MCMC run (kept out of make test's 15-minute budget)
 def test_segment_padded_input_with_junk_equals_list(var_result):
     demos, labels, res = var_result
     t = max(len(d) for d in demos)
@@ -277,6 +289,10 @@ def test_bad_input():
     bad[3, 1] = np.nan
     with pytest.raises(ValueError, match=r"demos\[1\] contains 1 non-finite"):
         S.segment(jax.random.PRNGKey(0), [good[0], bad], fs=100.0)
+    with pytest.raises(ValueError, match="chain_batch must be n_chains = 4 with tempering"):
+        S.segment(jax.random.PRNGKey(0), good, fs=100.0, n_chains=4, tempering=0.5, chain_batch=2)
+    with pytest.raises(ValueError, match="chain_batch must be a positive integer, got 0"):
+        S.segment(jax.random.PRNGKey(0), good, fs=100.0, chain_batch=0)
     with pytest.raises(ValueError, match="fs must be a positive"):
         S.segment(jax.random.PRNGKey(0), good, fs=-1.0)
     with pytest.raises(ValueError, match="n_features must be a positive integer, got 0"):
