@@ -37,13 +37,9 @@ bench: $(BENCH_STAMP)
 	$(PY) benchmarks/align.py
 	$(PY) benchmarks/segment.py
 
+# every experiments/*.py at full size, then a summary table (runs/experiments/summary.md)
 experiments: $(STAMP)
-	$(PY) experiments/identification.py --out runs/identification
-	$(PY) experiments/wrist_tooling.py --out runs/wrist_tooling
-	$(PY) experiments/water_lifting.py --out runs/water_lifting
-	$(PY) experiments/elastic_band.py --out runs/elastic_band
-	$(PY) experiments/hsmm_pushing.py --out runs/hsmm_pushing
-	$(PY) experiments/pinn_impedance.py --out runs/pinn_impedance
+	$(VENV)/bin/jaxskill experiments --out runs/experiments
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check jaxskill tests experiments benchmarks
