@@ -1,4 +1,5 @@
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -113,3 +114,12 @@ def test_atomic_write_keeps_old_file_on_failure(tmp_path):
         io.atomic_write(target, fail)
     assert target.read_text() == "old"
     assert list(tmp_path.iterdir()) == [target]
+
+
+def test_atomic_write_gives_ordinary_permissions(tmp_path):
+    old = os.umask(0o022)
+    try:
+        out = io.atomic_write(tmp_path / "g.txt", lambda tmp: open(tmp, "w").write("new"))
+    finally:
+        os.umask(old)
+    assert out.read_text() == "new" and (out.stat().st_mode & 0o777) == 0o644
