@@ -132,10 +132,11 @@ def main(argv=None):
         print(f"  ratio {key}: {value:.2f}x")
     print(f"  max relative difference of the distances: {diff:.1e}")
     if args.json:
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as fh:
-            json.dump(out, fh, indent=2)
-        os.replace(tmp, args.json)
+        from pathlib import Path
+
+        from jaxskill.io import atomic_write
+
+        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(out, indent=2)))
     return out
 
 

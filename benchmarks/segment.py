@@ -106,10 +106,11 @@ def main(argv=None):
     print(f"  compile (first - run):        {first - run:8.2f} s")
     print(f"  segmentation: Hamming error {ham:.3f}, boundary F1 {f1:.3f} (+-0.25 s)")
     if args.json:
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as fh:
-            json.dump(out, fh, indent=2)
-        os.replace(tmp, args.json)
+        from pathlib import Path
+
+        from jaxskill.io import atomic_write
+
+        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(out, indent=2)))
     return out
 
 
