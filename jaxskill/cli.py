@@ -4,9 +4,11 @@ Subcommands:
     pipeline     seed 000 end to end on the built-in synthetic human: identification, sEMG map, band
                  demonstration, DMP, MJX reproduction (10 lb) and generalization (20 lb: original, doubled,
                  tuned stiffness); writes report.md, results.json and the figures
-    simulate     write a synthetic perturbation recording (.npz or .csv) of the built-in or a sampled human
-    identify     identify per-axis endpoint impedance from a recording; writes a per-window CSV table
-    fit-dmp      fit a DMP to a trajectory (.csv or .npz, a jaxskill recording or plain columns); writes .npz
+    simulate     write a synthetic perturbation recording (.npz or .csv, and a ROS 2 bag with --bag) of the
+                 built-in or a sampled human
+    identify     identify per-axis endpoint impedance from a recording (jaxskill .npz/.csv, ROS bag, C3D, CSV
+                 export); writes per-window and per-axis CSV tables, plots and the import report
+    fit-dmp      fit a DMP to a trajectory (.csv/.npz, a ROS bag, C3D); writes .npz and the reproduction plot
     tune         tune the elastic-band stiffness profile for a heavier band by gradient through MJX
     train-pinn   train a TCN-PINN or TCN-MLP impedance estimator (seed 003) on windows; writes an orbax estimator
     experiments  run the experiments/*.py scripts and collect a summary table of their results.json
@@ -38,42 +40,287 @@ def _simulate(args) -> int:
         sched = perturb.sin2_schedule(k_sched, args.duration, args.fs)
     else:
         sched = perturb.force_pulse_schedule(k_sched, args.duration, args.fs)
+    bag_rates = None
+    if args.bag:
+        from jaxskill.io_export import DEVICE_RATES
+
+        bag_rates = {**DEVICE_RATES, **{k: float(v) for k, v in _kv_list(args.bag_rates or "", "bag-rates").items()}}
+        bag_offsets = {k: float(v) for k, v in _kv_list(args.bag_offsets or "", "bag-offsets").items()}
+    emg_fs = bag_rates["emg"] if bag_rates and bag_rates["emg"] != args.fs else None
     rec = human.simulate_perturbation_trial(k_trial, arm, jnp.asarray(human.POSTURE_ZHANG2025),
-                                            args.cocontraction, sched)
+                                            args.cocontraction, sched, emg_fs=emg_fs)
     out = Path(args.out)
+    if args.bag:
+        from jaxskill.io_export import to_rosbag
+
+        to_rosbag(rec, args.bag, rates=bag_rates, offsets=bag_offsets, overwrite=True)
+        print(f"wrote ROS 2 bag {args.bag}: " + ", ".join(f"{k} {v:g} Hz" for k, v in bag_rates.items())
+              + "".join(f"; {k} clock {v * 1e3:+g} ms" for k, v in bag_offsets.items()))
     (io.save_csv if out.suffix.lower() == ".csv" else io.save_npz)(rec, out)
     print(f"wrote {out} ({args.protocol}, {args.duration:g} s at {args.fs:g} Hz, co-contraction "
           f"{args.cocontraction:g}); true diag K = {[round(float(k), 1) for k in rec.truth_K.diagonal()]} N/m")
     return 0
 
 
+# ---- import sources shared by identify and fit-dmp
+
+_BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+
+_IMPORT_HELP = """\
+RECORDING may be:
+  a jaxskill recording   .npz, or .csv in the jaxskill.io layout (events and protocol in <stem>.json)
+  a ROS 1 / ROS 2 bag    a .bag file, a rosbag2 directory (or its .db3/.mcap file): WrenchStamped -> force,
+                         PoseStamped -> position, JointState -> joint angles, Float32MultiArray -> sEMG,
+                         Vector3Stamped command and events (one per onset, vector = signed direction).
+                         Default topics: those `jaxskill simulate --bag` writes (/ft/wrench, /tool/pose,
+                         /joint_states, /emg, /perturbation/command, /perturbation/events) where present,
+                         else the bag's only topic of each type.
+  a C3D file             .c3d: the endpoint marker (default: the only one) and analog force Fx, Fy, Fz
+  a CSV export           .csv with --map naming its columns (and --units)
+
+--map ROLE=SOURCE[+SOURCE...],...  (also --topics / --columns) says where each stream comes from:
+  bag:  --map force=/ft,position=/tool_pose,emg=/emg,events=/perturbation/events
+  C3D:  --map position=hand,force=Fx+Fy+Fz,emg=EMG1+EMG2
+  CSV:  --map "time=Time [ms],force=Fx+Fy+Fz,position=X (mm)+Y (mm)+Z (mm)" --units time=ms,position=mm
+  or a JSON object / .json file: --map '{"time": "t", "force": ["Fx", "Fy", "Fz"]}'
+Roles: force, position, joint_angles, emg, command (and events for bags; time for CSV).
+--offsets SOURCE=SECONDS,... corrects a device clock known to run ahead (e.g. --offsets /emg=0.05).
+--events FILE attaches perturbation onsets (CSV: onset [s] on the source clock, axis X/Y/Z, sign +-1).
+An import report (rates, offsets, gaps, duplicates, out-of-order stamps, NaN) is printed and written as
+import.json beside the outputs.
+"""
+
+
+def _kv_list(text: str, what: str) -> dict:
+    """``a=b,c=d+e`` (or a JSON object, or a .json file) -> dict; ``+`` joins several sources."""
+    import json
+
+    text = text.strip()
+    if text.endswith(".json") and Path(text).exists():
+        text = Path(text).read_text()
+    if text.startswith("{"):
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise ValueError(f"--{what}: not a JSON object ({err}).") from None
+        if not isinstance(d, dict):
+            raise ValueError(f"--{what}: expected a JSON object, got {type(d).__name__}.")
+        return d
+    out = {}
+    for item in [x for x in text.split(",") if x.strip()]:
+        if "=" not in item:
+            raise ValueError(f"--{what}: expected KEY=VALUE entries separated by commas, got {item!r}.")
+        k, v = item.split("=", 1)
+        k, v = k.strip(), v.strip()
+        if not k or not v:
+            raise ValueError(f"--{what}: empty key or value in {item!r}.")
+        out[k] = [p.strip() for p in v.split("+")] if "+" in v else v
+    return out
+
+
+def _is_bag(path: Path) -> bool:
+    return path.suffix.lower() in _BAG_SUFFIXES or (path.is_dir() and (path / "metadata.yaml").exists())
+
+
+def _default_bag_topics(path) -> dict:
+    from jaxskill.io_export import DEFAULT_TOPICS
+    from jaxskill.io_import import _MSGTYPES, bag_topics
+
+    found = bag_topics(path)
+    topics = {r: t for r, t in DEFAULT_TOPICS.items() if t in found and found[t][0] in _MSGTYPES[r]}
+    for role in ("force", "position", "joint_angles", "emg"):
+        if role in topics:
+            continue
+        cands = [t for t, (mt, _) in found.items() if mt in _MSGTYPES[role] and t not in topics.values()]
+        if len(cands) == 1:
+            topics[role] = cands[0]
+        elif len(cands) > 1 and role in ("force", "position"):
+            raise ValueError(f"{path}: several {_MSGTYPES[role][0]} topics {cands} could be the {role}; "
+                             f"name one with --map {role}=TOPIC.")
+    for role, mt in (("force", "WrenchStamped"), ("position", "PoseStamped")):
+        if role not in topics:
+            listing = ", ".join(f"{t} ({m})" for t, (m, _) in sorted(found.items()))
+            raise ValueError(f"{path}: no {mt} topic for {role}; name it with --map {role}=TOPIC "
+                             f"(available: {listing}).")
+    return topics
+
+
+def _load_source(args, path):
+    """``(recording, report or None)`` from any supported RECORDING (see _IMPORT_HELP)."""
+    from jaxskill import io, io_import
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"recording file not found: {path}")
+    mapping = _kv_list(args.map, "map") if args.map else None
+    offsets = {}
+    for k, v in (_kv_list(args.offsets, "offsets") if args.offsets else {}).items():
+        try:
+            offsets[k] = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"--offsets: {k}={v!r} is not a number of seconds.") from None
+    units = _kv_list(args.units, "units") if args.units else None
+    protocol = getattr(args, "protocol", None) or ""
+    common = dict(fs=args.fs, on_nan=args.on_nan, offsets=offsets or None, protocol=protocol)
+    suffix = path.suffix.lower()
+    if _is_bag(path):
+        bag = path.parent if path.is_file() and suffix in (".mcap", ".db3") else path
+        topics = mapping or _default_bag_topics(bag)
+        bad = {k: v for k, v in topics.items() if not isinstance(v, str)}
+        if bad:
+            raise ValueError(f"--map: a bag role takes one topic, got {bad}.")
+        rec, rep = io_import.from_rosbag(bag, topics, **common)
+    elif suffix == ".c3d":
+        m = dict(mapping or {})
+        as_list = lambda v: [v] if isinstance(v, str) else list(v)  # noqa: E731
+        unknown = [k for k in m if k not in ("position", "force", "emg")]
+        if unknown:
+            raise ValueError(f"--map: unknown C3D role(s) {unknown}; expected position (a marker), force (3 analog "
+                             f"channels), emg (analog channels).")
+        rec, rep = io_import.from_c3d(path, marker=m.get("position"), force=as_list(m.get("force", ["Fx", "Fy", "Fz"])),
+                                      emg=as_list(m["emg"]) if "emg" in m else None, **common)
+    elif suffix == ".csv" and mapping is not None:
+        rec, rep = io_import.from_csv(path, mapping, units=units, **common)
+    elif suffix in (".npz", ".csv"):
+        if mapping or offsets or units:
+            raise ValueError(f"{path}: --map/--offsets/--units apply to imported sources (bag, .c3d, CSV export); "
+                             f"a jaxskill {suffix} recording needs none.")
+        rec, rep = io.load(path), None
+    else:
+        raise ValueError(f"{path}: unknown recording format {suffix!r}; expected a ROS bag (.bag, rosbag2 directory, "
+                         f".mcap, .db3), .c3d, .csv or .npz.")
+    if getattr(args, "events", None):
+        if rep is None:
+            raise ValueError(f"--events: {path} is a jaxskill recording with its own events.")
+        t, a, s = io_import.read_events(args.events)
+        rec = io_import.with_events(rec, rep, t, a, s, source=args.events, protocol=protocol or None)
+    if rep is not None:
+        print(rep.summary())
+    return rec, rep
+
+
+def _report_json(rep) -> str:
+    import json
+
+    return json.dumps(rep.to_dict(), indent=1, default=float)
+
+
+def _add_import_options(p, events: bool = True):
+    g = p.add_argument_group("import (ROS bags, C3D, CSV exports; see above)")
+    g.add_argument("--map", "--topics", "--columns", dest="map", default=None, metavar="ROLE=SRC[+SRC],...",
+                   help="where each stream comes from: bag topics, C3D marker/analog labels, CSV columns")
+    g.add_argument("--units", default=None, metavar="ROLE=UNIT,...", help="CSV units, e.g. time=ms,position=mm,emg=mV")
+    g.add_argument("--offsets", default=None, metavar="SRC=SECONDS,...",
+                   help="known clock offsets to subtract (the device's clock runs ahead by SECONDS)")
+    if events:
+        g.add_argument("--events", default=None, metavar="FILE",
+                       help="perturbation events CSV (onset [s] on the source clock, axis, sign)")
+    g.add_argument("--fs", type=float, default=None, help="main clock rate, Hz (default: the fastest stream's)")
+    g.add_argument("--on-nan", choices=["raise", "interpolate"], default="raise",
+                   help="NaN samples (occluded markers): fail, or bridge linearly and report")
+
+
+def _default_out(path, tag):
+    path = Path(path)
+    base = path.parent if path.is_file() and path.suffix.lower() in (".mcap", ".db3") else path
+    return base.with_name(base.name.split(".")[0] + tag) if base.suffix else base.with_name(base.name + tag)
+
+
+def _identify_figures(rec, res, win, protocol):
+    """(per-window K figure, force vs fitted model figure)."""
+    import numpy as np
+
+    from jaxskill import plot
+
+    plt = plot.pyplot()
+    onset = np.asarray(rec.event_time)
+    axis, ok = np.asarray(res.axis), np.asarray(res.accepted)
+    k = np.asarray(res.fits.K)
+    fig1, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    for a, ax in enumerate(axes):
+        sel = axis == a
+        ax.plot(onset[sel & ok], k[sel & ok], "o", color=f"C{a}", label="accepted")
+        ax.plot(onset[sel & ~ok], k[sel & ~ok], "x", color="0.5", label="rejected (QC)")
+        if np.isfinite(float(res.K[a])):
+            ax.axhline(float(res.K[a]), color=f"C{a}", lw=1, label=f"mean {float(res.K[a]):.0f} N/m")
+        if rec.has_truth:
+            ax.axhline(float(rec.truth_K[a, a]), color="k", ls="--", lw=1, label="true")
+        ax.set_ylabel(f"K{'xyz'[a]} (N/m)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    axes[0].set_title(f"per-window stiffness ({protocol})")
+    axes[-1].set_xlabel("onset (s)")
+    fig2, axes = plt.subplots(1, 3, figsize=(10, 3), squeeze=False)
+    t = np.arange(win.force.shape[1]) / win.fs
+    for a, ax in enumerate(axes[0]):
+        idx = np.flatnonzero((axis == a) & ok)
+        ax.set_title(f"{'XYZ'[a]}: " + (f"window {idx[0]}" if idx.size else "no accepted window"), fontsize=9)
+        if idx.size:
+            i = int(idx[0])
+            f = res.fits
+            model = (float(f.M[i]) * np.asarray(win.acc[i]) + float(f.B[i]) * np.asarray(win.vel[i])
+                     + float(f.K[i]) * np.asarray(win.disp[i]) + float(f.offset[i]))
+            ax.plot(t, np.asarray(win.force[i]), "k", lw=2, alpha=0.5, label="measured")
+            ax.plot(t, model, f"C{a}", label=f"M a + B v + K e (r2 {float(f.r2[i]):.3f})")
+            ax.legend(fontsize=7)
+        ax.set_xlabel("time after onset + guard (s)")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("force along the perturbation (N)")
+    return fig1, fig2
+
+
 def _identify(args) -> int:
     import csv
+    import io as _io
 
     import numpy as np
 
-    from jaxskill import identify, io
+    from jaxskill import identify, io, plot
 
-    rec = io.load(args.recording)
+    rec, rep = _load_source(args, args.recording)
     protocol = args.protocol or rec.protocol
     if protocol not in identify.PROTOCOLS:
-        print(f"error: {args.recording}: no protocol recorded; pass --protocol sin2 or pulses.", file=sys.stderr)
-        return 2
+        raise ValueError(f"{args.recording}: no protocol recorded; pass --protocol sin2 or pulses.")
+    if rec.event_time is None:
+        raise ValueError(f"{args.recording}: no perturbation events; give an events topic (--map events=TOPIC, "
+                         f"geometry_msgs/Vector3Stamped per onset) or --events FILE.")
     res = identify.identify(rec, protocol=protocol, model=args.model, discard=args.discard)
+    win = identify.perturbation_windows(rec, protocol=protocol, discard=args.discard)
     fits = res.fits
-    out = Path(args.out) if args.out else Path(args.recording).with_suffix(".impedance.csv")
+    out = Path(args.out) if args.out else _default_out(args.recording, ".identify")
 
-    def write(tmp):
-        with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["window", "onset [s]", "axis", "sign", "M [kg]", "B [N s/m]", "K [N/m]", "r2",
-                        "cond", "accepted"])
-            for i in range(len(res.axis)):
-                w.writerow([i, float(rec.event_time[i]), "XYZ"[int(res.axis[i])], int(rec.event_sign[i]),
-                            float(fits.M[i]), float(fits.B[i]), float(fits.K[i]), float(fits.r2[i]),
-                            float(fits.cond[i]), bool(res.accepted[i])])
+    def table(header, rows):
+        buf = _io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(header)
+        w.writerows(rows)
+        return buf.getvalue()
 
-    io.atomic_write(out, write)
+    windows = table(["window", "onset [s]", "axis", "sign", "M [kg]", "B [N s/m]", "K [N/m]", "r2", "cond",
+                     "accepted"],
+                    [[i, float(rec.event_time[i]), "XYZ"[int(res.axis[i])], int(rec.event_sign[i]), float(fits.M[i]),
+                      float(fits.B[i]), float(fits.K[i]), float(fits.r2[i]), float(fits.cond[i]), bool(res.accepted[i])]
+                     for i in range(len(res.axis))])
+    truth = ["true M [kg]", "true B [N s/m]", "true K [N/m]"] if rec.has_truth else []
+    n_win = np.bincount(np.asarray(res.axis), minlength=3)
+    axes = table(["axis", "n accepted", "n windows", "M [kg]", "B [N s/m]", "K [N/m]"] + truth,
+                 [["XYZ"[a], int(res.count[a]), int(n_win[a]), float(res.M[a]), float(res.B[a]), float(res.K[a])]
+                  + ([float(rec.truth_M[a, a]), float(rec.truth_B[a, a]), float(rec.truth_K[a, a])] if truth else [])
+                  for a in range(3)])
+    fig_k, fig_fit = _identify_figures(rec, res, win, protocol)
+    # Everything is computed: only now is anything written (each file atomically).
+    out.mkdir(parents=True, exist_ok=True)
+    io.atomic_write(out / "windows.csv", lambda tmp: Path(tmp).write_text(windows))
+    io.atomic_write(out / "axes.csv", lambda tmp: Path(tmp).write_text(axes))
+    plot.save(fig_k, out / "k_windows.png")
+    plot.save(fig_fit, out / "fits.png")
+    plot.pyplot().close(fig_k)
+    plot.pyplot().close(fig_fit)
+    written = ["windows.csv", "axes.csv", "k_windows.png", "fits.png"]
+    if rep is not None:
+        text = _report_json(rep)
+        io.atomic_write(out / "import.json", lambda tmp: Path(tmp).write_text(text))
+        written.append("import.json")
     print(f"{args.recording}: {protocol} protocol, model {args.model}, "
           f"{int(np.sum(res.accepted))}/{len(res.axis)} windows accepted")
     print(f"{'axis':>5} {'n':>4} {'M [kg]':>9} {'B [N s/m]':>10} {'K [N/m]':>9}" +
@@ -84,7 +331,7 @@ def _identify(args) -> int:
         if rec.has_truth:
             line += f" {float(rec.truth_K[a, a]):9.1f}"
         print(line)
-    print(f"per-window table: {out}")
+    print(f"wrote {out}/: {', '.join(written)}")
     return 0
 
 
@@ -149,7 +396,7 @@ def _pipeline(args) -> int:
           f"{', quick sizes' if args.quick else ''} -> {out}", flush=True)
     res = pipeline.run(out, seed=args.seed, band_lb=args.band, quick=args.quick)
     print("\n".join(pipeline.summary_lines(res)))
-    print(f"report: {out / 'report.md'}; results: {out / 'results.json'}")
+    print(f"report: {out / 'report.html'} (and report.md); results: {out / 'results.json'}")
     return 0
 
 
@@ -226,24 +473,65 @@ def _read_trajectory(path, channels, dt):
     return y, float(dt), channels
 
 
+def _trajectory_from_recording(rec, channels, path):
+    """``(y (T, D), dt, labels)`` of a Recording's fields (``position``, ``force``, ``joint_angles``,
+    ``command``; default ``position``)."""
+    import numpy as np
+
+    fields = {"position": rec.position, "force": rec.force, "joint_angles": rec.joint_angles, "command": rec.command}
+    have = sorted(k for k, v in fields.items() if v is not None)
+    channels = channels or ["position"]
+    missing = [c for c in channels if c not in have]
+    if missing:
+        raise ValueError(f"{path}: missing channel(s) {missing}; the imported recording has {have}.")
+    parts, labels = [], []
+    for c in channels:
+        v = np.asarray(fields[c], float)
+        parts.append(v)
+        sub = "xyz" if v.shape[1] == 3 and c != "joint_angles" else [str(i + 1) for i in range(v.shape[1])]
+        labels += [f"{c} {s}" for s in sub]
+    y = np.concatenate(parts, axis=1)
+    if not np.all(np.isfinite(y)):
+        raise ValueError(f"{path}: channels {channels} contain non-finite values.")
+    return y, 1.0 / rec.fs, labels
+
+
 def _fit_dmp(args) -> int:
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxskill import dmp
+    from jaxskill import dmp, plot
 
     channels = [c for c in args.channels.split(",") if c] if args.channels else None
-    y, dt, names = _read_trajectory(args.trajectory, channels, args.dt)
+    path = Path(args.trajectory)
+    imported = bool(args.map) or path.suffix.lower() == ".c3d" or (path.exists() and _is_bag(path))
+    if imported:
+        rec, _ = _load_source(args, path)
+        y, dt, labels = _trajectory_from_recording(rec, channels, path)
+        if args.dt is not None:
+            raise ValueError(f"--dt: {path} is imported onto its own clock ({1.0 / dt:g} Hz); use --fs to change it.")
+        names = channels or ["position"]
+    else:
+        y, dt, names = _read_trajectory(args.trajectory, channels, args.dt)
+        d = y.shape[1]
+        labels = list(names) if len(names) == d else (
+            [f"{n} {s}" for n in names for s in ("xyz" if d // len(names) == 3 else range(1, d // len(names) + 1))]
+            if d % len(names) == 0 else [f"channel {i}" for i in range(d)])
     model = dmp.fit(jnp.asarray(y), dt, n_basis=args.n_basis, formulation=args.formulation, method=args.method,
                     reg=args.reg)
     x, _, _ = dmp.rollout(model, y.shape[0], dt)
     rmse = np.sqrt(np.mean((np.asarray(x) - y) ** 2, axis=0))
-    out = Path(args.out) if args.out else Path(args.trajectory).with_suffix(".dmp.npz")
+    default = _default_out(path, ".dmp.npz") if imported else Path(args.trajectory).with_suffix(".dmp.npz")
+    out = Path(args.out) if args.out else default
+    fig_path = out.with_suffix(".png")
+    fig = plot.dmp_reproduction(y, np.asarray(x), dt, labels=[str(s) for s in labels])
     dmp.save(model, out, channels=np.asarray(names), dt=np.asarray(dt), rmse=rmse)
+    plot.save(fig, fig_path)
+    plot.pyplot().close(fig)
     print(f"{args.trajectory}: {y.shape[0]} samples x {y.shape[1]} dims ({', '.join(names)}) at dt {dt:g} s; "
           f"{args.formulation} DMP, {args.n_basis} kernels ({args.method}), duration {float(model.tau):.3f} s")
     print("reproduction RMSE per dim: " + ", ".join(f"{v:.4g}" for v in rmse))
-    print(f"model: {out} (jaxskill.dmp.load)")
+    print(f"model: {out} (jaxskill.dmp.load); reproduction plot: {fig_path}")
     return 0
 
 
@@ -363,6 +651,8 @@ def _bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    import textwrap
+
     p = argparse.ArgumentParser(prog="jaxskill", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
@@ -379,17 +669,33 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--subject", type=int, default=None,
                    help="index of a sampled subject (default: the built-in mean subject)")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--bag", default=None, metavar="DIR",
+                   help="also write the trial as a ROS 2 bag directory, each device at its own rate "
+                        "(jaxskill.io_export.to_rosbag; read it back with `jaxskill identify DIR`)")
+    s.add_argument("--bag-rates", default=None, metavar="ROLE=HZ,...",
+                   help="device rates (default force=1000,position=240,joint_angles=200,emg=2000,command=200)")
+    s.add_argument("--bag-offsets", default=None, metavar="ROLE=S,...",
+                   help="devices whose clock runs ahead, e.g. emg=0.05 (correct with identify --offsets /emg=0.05)")
     s.set_defaults(func=_simulate)
 
     i = sub.add_parser("identify", help="identify endpoint impedance from a recording",
-                       description="Window a perturbation recording (seed 000 or 003 protocol), fit "
-                                   "f = M a + B v + K e per window, apply the QC gates and average per axis.")
-    i.add_argument("recording", help="a .npz or .csv recording with perturbation events")
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description=textwrap.fill(
+                                   "Window a perturbation recording (seed 000 or 003 protocol), fit "
+                                   "f = M a + B v + K e per window, apply the QC gates and average per axis. "
+                                   "Writes into OUT/: windows.csv (per window: onset, axis, sign, M, B, K, r2, "
+                                   "cond, accepted), axes.csv (per axis: accepted windows, M, B, K, and the true "
+                                   "values when the recording has them), k_windows.png (K per window, accepted "
+                                   "and rejected), fits.png (measured force vs the fitted model, one window per "
+                                   "axis) and, for imported sources, import.json (the import report). On an "
+                                   "error nothing is written.", 100) + "\n\n" + _IMPORT_HELP)
+    i.add_argument("recording", help="a recording: .npz/.csv (jaxskill), a ROS bag, a .c3d or a CSV export")
     i.add_argument("--protocol", choices=["sin2", "pulses"], default=None,
                    help="default: the protocol stored in the recording")
     i.add_argument("--model", choices=["mbk", "bk", "k"], default="mbk")
     i.add_argument("--discard", type=float, default=5.0, help="ignore onsets before this time, s (default 5)")
-    i.add_argument("--out", default=None, help="per-window CSV (default RECORDING.impedance.csv)")
+    i.add_argument("--out", default=None, help="output folder (default RECORDING.identify beside it)")
+    _add_import_options(i)
     i.set_defaults(func=_identify)
 
     t = sub.add_parser("train-pinn", help="train a TCN-PINN / TCN-MLP impedance estimator (seed 003)",
@@ -437,17 +743,21 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Fit one DMP (jaxskill.dmp.fit) to a trajectory: a jaxskill recording (.npz or "
                                    ".csv; default channels: the endpoint position), a CSV with a header row "
                                    "('name [unit]', a 'time' column or --dt) or an .npz of named arrays (a 'time' "
-                                   "array or --dt). Writes the model (jaxskill.dmp.load) with the channel names, "
-                                   "dt and the reproduction RMSE.")
-    f.add_argument("trajectory", help="a .csv or .npz file")
+                                   "array or --dt), or an imported recording (a ROS bag, a .c3d, a CSV export with "
+                                   "--map; the import options are those of `jaxskill identify`, see its --help; "
+                                   "channels: position, force, joint_angles, command). Writes the model "
+                                   "(jaxskill.dmp.load) with the channel names, dt and the reproduction RMSE, and "
+                                   "the reproduction plot (demonstration vs DMP rollout) beside it as OUT.png.")
+    f.add_argument("trajectory", help="a .csv or .npz file, a ROS bag, a .c3d")
     f.add_argument("--channels", default=None,
-                   help="comma-separated column / array names (default: x,y,z or position, else all)")
+                   help="comma-separated column / array / field names (default: x,y,z or position, else all)")
     f.add_argument("--dt", type=float, default=None, help="sample period, s (default: from the time column)")
     f.add_argument("--n-basis", type=int, default=50, help="kernels")
     f.add_argument("--formulation", choices=["park", "ijspeert", "movement_primitives"], default="park")
     f.add_argument("--method", choices=["ridge", "lwr"], default="ridge")
     f.add_argument("--reg", type=float, default=0.0, help="ridge regularization")
-    f.add_argument("--out", default=None, help="output .npz (default TRAJECTORY.dmp.npz)")
+    f.add_argument("--out", default=None, help="output .npz (default TRAJECTORY.dmp.npz); the plot goes to OUT.png")
+    _add_import_options(f, events=False)
     f.set_defaults(func=_fit_dmp)
 
     tu = sub.add_parser("tune", help="tune the elastic-band stiffness for a heavier band (MJX, Adam)",
@@ -497,7 +807,7 @@ def main(argv=None) -> int:
     use_fast_cpu_flags(host_devices=-1 if args.command in _SHARDED else None)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, IsADirectoryError) as err:
+    except (ValueError, TypeError, FileNotFoundError, IsADirectoryError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
 

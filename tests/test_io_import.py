@@ -354,9 +354,208 @@ def test_csv_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="none.csv"):
         from_csv(tmp_path / "none.csv", COLS)
     path = write_csv(tmp_path / "export.csv")
-    with pytest.raises(ValueError, match=r"'Fq' not found; available columns: \['Time \[ms\]'"):
+    with pytest.raises(ValueError, match=r"'Fq' \(for force\) not found; available columns: \['Time \[ms\]'"):
         from_csv(path, {**COLS, "force": ["Fx", "Fy", "Fq"]}, units=UNITS)
     with pytest.raises(ValueError, match="known length units"):
         from_csv(path, COLS, units={**UNITS, "position": "inch"})
     with pytest.raises(ValueError, match="no 'time' column"):
         from_csv(path, {k: v for k, v in COLS.items() if k != "time"})
+
+
+def test_c3d_without_analog_channels(tmp_path):
+    import ezc3d
+
+    c = ezc3d.c3d()
+    pts = np.zeros((4, 1, 50))
+    pts[:3, 0, :] = f_pos(np.arange(50) / 100.0).T * 1000.0
+    pts[3] = 1.0
+    c["parameters"]["POINT"]["RATE"]["value"] = [100.0]
+    c["parameters"]["POINT"]["LABELS"]["value"] = ("hand",)
+    c["data"]["points"] = pts
+    path = tmp_path / "markers_only.c3d"
+    c.write(str(path))
+    with pytest.raises(ValueError, match=r"markers_only.c3d: the file has no analog channels.*force expects analog "
+                                         r"channel\(s\) \['Fx', 'Fy', 'Fz'\]"):
+        from_c3d(path, force=["Fx", "Fy", "Fz"])
+    with pytest.raises(ValueError, match="markers_only.c3d: no source for required field.*force"):
+        from_c3d(path)
+    rec, rep = from_c3d(path, missing="nan")  # the markers alone still import
+    np.testing.assert_allclose(np.asarray(rec.position), f_pos(np.asarray(rec.time, np.float64)), atol=1e-5)
+
+
+def test_csv_unknown_column_names_file_stream_and_columns(tmp_path):
+    path = write_csv(tmp_path / "export.csv")
+    with pytest.raises(ValueError, match=r"export.csv: column 'EMG 9' \(for emg\) not found; available columns: "
+                                         r"\['Time \[ms\]', 'Fx'"):
+        from_csv(path, {**COLS, "emg": ["EMG 1 (mV)", "EMG 9"]}, units=UNITS)
+    with pytest.raises(ValueError, match=r"column 'Zeit' \(for time\) not found"):
+        from_csv(path, {**COLS, "time": "Zeit"}, units=UNITS)
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_truncated_bags(tmp_path, storage):
+    import jax.numpy as jnp
+
+    from jaxskill.io_export import to_rosbag
+
+    t = np.arange(2000) / 1000.0
+    rec = io.Recording(time=jnp.asarray(t), position=jnp.asarray(f_pos(t)), force=jnp.asarray(f_force(t)), fs=1000.0)
+    for frac in (0.5, 0.999):  # cut in the middle and just before the end (index / footer lost)
+        path = to_rosbag(rec, tmp_path / f"{storage}_{frac}", storage=storage,
+                         rates={"force": 1000.0, "position": 240.0})
+        data = next(p for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
+        data.write_bytes(data.read_bytes()[: int(data.stat().st_size * frac)])
+        with pytest.raises(ValueError, match=rf"{path.name}: .*(truncated|corrupt)"):
+            from_rosbag(path, {"force": "/ft/wrench", "position": "/tool/pose"})
+    whole = bytes(write_bag(tmp_path / "r1.bag", ros1=True).read_bytes())
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(whole[: len(whole) * 9 // 10])
+    with pytest.raises(ValueError, match=r"cut.bag: not a readable ROS 1 or ROS 2 bag -- truncated or corrupt.*"
+                                         r"wanted \{'force': '/ft'"):
+        from_rosbag(cut, TOPICS)
+
+
+def test_missing_topic_names_file_role_and_type(bag2):
+    with pytest.raises(ValueError, match=r"trial: topic '/joint_state' \(for joint_angles, expected "
+                                         r"sensor_msgs/msg/JointState\) is not in the bag; available: /emg"):
+        from_rosbag(bag2, {**TOPICS, "joint_angles": "/joint_state"})
+    with pytest.raises(ValueError, match="offsets: '/nope' is neither a requested role nor topic"):
+        from_rosbag(bag2, TOPICS, offsets={"/nope": 0.1})
+
+
+def test_offsets_correct_a_known_device_clock(bag2):
+    """A device whose clock runs 50 ms ahead: subtracting it moves its samples back onto the others'
+    clock (``f_force`` evaluated 50 ms later), and the report records the correction."""
+    rec, rep = from_rosbag(bag2, {"force": "/ft", "position": "/pose"}, clock="position", offsets={"/ft": 0.050})
+    assert rep.streams["force"].correction == 0.050 and rep.streams["torque"].correction == 0.050
+    assert rep.streams["force"].offset == pytest.approx(0.0, abs=1e-6)  # first stamps now agree
+    assert rep.t0 == pytest.approx(T0, abs=1e-6)
+    t = np.asarray(rec.time, np.float64)
+    np.testing.assert_allclose(np.asarray(rec.force), f_force(t + 0.050), atol=2e-4)
+    np.testing.assert_allclose(np.asarray(rec.position)[~rep.gap_mask(rec.time)],
+                               f_pos(t)[~rep.gap_mask(rec.time)], atol=2e-4)
+    assert "clock corrected by -0.050000 s" in rep.summary()
+
+
+def test_events_file_and_with_events(tmp_path, bag2):
+    from jaxskill.io_import import read_events, with_events
+
+    rec, rep = from_rosbag(bag2, {"force": "/ft", "position": "/pose"}, clock="position")
+    ev = tmp_path / "events.csv"
+    # onsets on the bag clock (epoch s); one before the recording
+    ev.write_text("onset [s],axis,sign\n"
+                  f"{T0 + 0.01:.6f},X,1\n{T0 + 0.30:.6f},Z,-1\n{T0 + 0.70:.6f},1,1\n")
+    t, a, s = read_events(ev)
+    np.testing.assert_array_equal(a, [0, 2, 1])
+    out = with_events(rec, rep, t, a, s, source=str(ev), protocol="pulses")
+    assert out.protocol == "pulses"
+    np.testing.assert_allclose(np.asarray(out.event_time), [0.25, 0.65], atol=1e-5)  # relative to t0 = T0 + 0.05
+    np.testing.assert_array_equal(np.asarray(out.event_axis), [2, 1])
+    np.testing.assert_array_equal(np.asarray(out.event_sign), [-1, 1])
+    assert rep.events["n"] == 2 and rep.events["dropped"] == [pytest.approx(-0.04, abs=1e-5)]
+    io.validate(out)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("onset [s],axis,sign\n1.0,W,1\n")
+    with pytest.raises(ValueError, match=r"bad.csv: event row 1"):
+        read_events(bad)
+    with pytest.raises(ValueError, match="none of the 1 event"):
+        with_events(rec, rep, np.array([5.0]), np.array([0]), np.array([1]))
+
+
+# --------------------------------------------------------------------------- a synthetic experiment as a bag
+
+RATES = {"force": 1000.0, "position": 240.0, "joint_angles": 200.0, "emg": 2000.0, "command": 200.0}
+
+
+def _experiment(protocol, duration, fs, seed=0):
+    import jax
+    import jax.numpy as jnp
+
+    from jaxskill import human, perturb
+
+    k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
+    if protocol == "sin2":
+        sched = perturb.sin2_schedule(k1, duration, fs)
+    else:
+        sched = perturb.force_pulse_schedule(k1, duration, fs, lead_in=0.5, jitter=0.5)
+    rec = human.simulate_perturbation_trial(k2, human.default_subject(), jnp.asarray(human.POSTURE_ZHANG2025), 0.3,
+                                            sched, emg_fs=RATES["emg"])
+    v = np.asarray(sched.valid)
+    import equinox as eqx
+
+    return eqx.tree_at(lambda r: (r.event_time, r.event_axis, r.event_sign), rec,
+                       (rec.event_time[v], rec.event_axis[v], rec.event_sign[v]))
+
+
+def _bag_vs_memory(rec, tmp, protocol, discard):
+    from jaxskill import identify
+    from jaxskill.io_export import DEFAULT_TOPICS, to_rosbag
+
+    path = to_rosbag(rec, tmp / "experiment", rates=RATES, offsets={"emg": 0.050})
+    back, rep = from_rosbag(path, DEFAULT_TOPICS, offsets={"/emg": 0.050}, protocol=protocol)
+    mem = identify.identify(rec, protocol=protocol, discard=discard)
+    bag = identify.identify(back, protocol=protocol, discard=discard)
+    return path, back, rep, mem, bag
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory):
+    """30 s of seed 000's sin^2 perturbations: mechanics at 1 kHz (the F/T rate), sEMG synthesized at
+    2 kHz on its own clock; the bag gets the pose at 240 Hz (resampled), joints and command at 200 Hz,
+    F/T at 1 kHz, sEMG at 2 kHz with its device clock 50 ms ahead."""
+    rec = _experiment("sin2", 30.0, 1000.0)
+    return (rec,) + _bag_vs_memory(rec, tmp_path_factory.mktemp("exp"), "sin2", 2.0)
+
+
+def test_synthetic_experiment_bag_gives_the_in_memory_K(experiment):
+    rec, path, back, rep, mem, bag = experiment
+    s = rep.streams
+    for role, rate in RATES.items():
+        assert s[role].fs == pytest.approx(rate, rel=1e-6), role  # each stream really has its own rate
+    assert back.fs == pytest.approx(1000.0) and back.emg_fs == pytest.approx(2000.0)
+    # the events topic carries the schedule: same onsets, axes, signs on the recording's clock
+    np.testing.assert_allclose(np.asarray(back.event_time), np.asarray(rec.event_time), atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(back.event_axis), np.asarray(rec.event_axis))
+    np.testing.assert_array_equal(np.asarray(back.event_sign), np.asarray(rec.event_sign))
+    np.testing.assert_array_equal(np.asarray(bag.count), np.asarray(mem.count))
+    assert np.all(np.asarray(mem.count) >= 4)
+    rel = np.asarray(bag.K) / np.asarray(mem.K) - 1.0
+    print("K in memory", np.asarray(mem.K), "from the bag", np.asarray(bag.K), "relative", rel)
+    assert np.all(np.abs(rel) < 0.01), rel
+    # and both are near the truth (the identification itself works on the bag)
+    np.testing.assert_allclose(np.asarray(bag.K), np.diag(np.asarray(rec.truth_K)), rtol=0.1)
+
+
+def test_synthetic_experiment_emg_offset_corrected(experiment):
+    rec, path, back, rep, mem, bag = experiment
+    emg = np.asarray(rec.emg)
+    assert rep.streams["emg"].correction == 0.050 and rep.streams["emg"].offset == pytest.approx(0.0, abs=1e-6)
+    # corrected: sample j of the imported sEMG is the simulated sample j, at its true time j / 2 kHz
+    n = back.emg.shape[0]
+    assert n >= emg.shape[0] - 10
+    np.testing.assert_allclose(np.asarray(back.emg), emg[:n], atol=1e-9)
+    np.testing.assert_allclose(np.asarray(back.force), np.asarray(rec.force)[: back.force.shape[0]], atol=1e-9)
+    # uncorrected: the sEMG stamps run 50 ms ahead; the report shows the offset, the common span starts
+    # with the sEMG, and the force at a given time is the true one 50 ms later while the sEMG is not:
+    # the sEMG lags by 100 samples.
+    raw, rep_raw = from_rosbag(path, {"force": "/ft/wrench", "position": "/tool/pose", "emg": "/emg"})
+    assert rep_raw.streams["emg"].offset == pytest.approx(0.050, abs=1e-6)
+    assert rep_raw.t0 == pytest.approx(rep.t0 + 0.050, abs=1e-6)
+    m = raw.emg.shape[0]
+    np.testing.assert_allclose(np.asarray(raw.emg), emg[:m], atol=1e-9)
+    np.testing.assert_allclose(np.asarray(raw.force), np.asarray(rec.force)[50: 50 + raw.force.shape[0]], atol=1e-9)
+    assert np.max(np.abs(np.asarray(raw.emg) - emg[100: 100 + m])) > 1e-5
+
+
+@pytest.mark.slow
+def test_synthetic_pulse_experiment_at_2khz_bag_gives_the_in_memory_K(tmp_path):
+    """Seed 003's force pulses, simulated at 2 kHz (the sEMG rate): every other stream is a resampled
+    copy (F/T every 2nd sample, pose interpolated to 240 Hz, joints and command every 10th)."""
+    rec = _experiment("pulses", 90.0, 2000.0, seed=3)  # seed 003: 18 pulses in 90 s
+    _, back, rep, mem, bag = _bag_vs_memory(rec, tmp_path, "pulses", 0.0)
+    assert rep.streams["force"].fs == pytest.approx(1000.0) and rec.fs == 2000.0
+    np.testing.assert_array_equal(np.asarray(bag.count), np.asarray(mem.count))
+    assert np.all(np.asarray(mem.count) >= 3)
+    rel = np.asarray(bag.K) / np.asarray(mem.K) - 1.0
+    print("pulses: K in memory", np.asarray(mem.K), "from the bag", np.asarray(bag.K), "relative", rel)
+    assert np.all(np.abs(rel) < 0.01), rel
