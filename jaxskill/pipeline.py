@@ -13,7 +13,10 @@
 6. generalization to a heavier band (default 20 lb) with the original, doubled (the paper's rule) and
    gradient-tuned (:mod:`jaxskill.tune`) stiffness profiles (:func:`band_generalization`).
 
-It writes ``OUT/report.md`` (tables and figures), ``OUT/results.json`` (atomically) and the figures.
+It writes ``OUT/report.md`` (tables and figures), ``OUT/results.json`` (atomically) and the figures, then
+``OUT/report.html`` (:func:`html_report`: one self-contained page with the tables, the figures, stiffness
+ellipsoids of the identified and true K and along the reproduction, and ``OUT/reproduction.gif``, the
+10 lb reproduction rendered by :mod:`jaxskill.render`).
 The band helpers (:func:`band_skill`, :class:`BandRunner`, :func:`band_generalization`) are shared with
 ``experiments/elastic_band.py`` and the ``jaxskill tune`` command.
 """
@@ -30,13 +33,18 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["ROBOT_GAIN", "BandSkill", "band_skill", "stiffness_dmp", "stiffness_trajectory", "BandRunner",
-           "band_generalization", "Sizes", "SIZES", "run", "report_markdown", "PLOTS"]
+           "band_generalization", "Sizes", "SIZES", "run", "report_markdown", "PLOTS", "html_report", "HTML_PLOTS"]
 
 ROBOT_GAIN = 2.0  # the robot's stiffness is twice the human's (seed 000, section 3.2)
 PLOTS = {"emg_stiffness.png": "sEMG-to-stiffness map (seed 000 Fig. 7 analog)",
          "fig10_reproduction.png": "reproduction with the 10 lb band (seed 000 Fig. 10 analog)",
          "fig11_generalization.png": "generalization: original, doubled and tuned stiffness (Fig. 11 analog)",
          "tuning_loss.png": "tuning loss per Adam step"}
+# the extra figures of report.html (report.md keeps PLOTS)
+HTML_PLOTS = {"stiffness_identified.png": "endpoint stiffness ellipsoids: identified (per-axis K) vs the true 3x3 K "
+                                          "at each activation level (seed 003 Fig. 2 style)",
+              "stiffness_trajectory.png": "the robot's admittance stiffness ellipsoids along the 10 lb reproduction"}
+ANIMATION = "reproduction.gif"
 
 
 class BandSkill(NamedTuple):
@@ -283,7 +291,114 @@ def run(out, *, seed: int = 0, band_lb: float = 20.0, quick: bool = False, sizes
                "seconds": {k: round(v, 1) for k, v in timings.items()}, "plots": list(PLOTS)}
     io.atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(report_markdown(results)))
     io.atomic_write(out / "results.json", lambda tmp: Path(tmp).write_text(json.dumps(results, indent=2)))
+    frames = html_report(out, results, subject=arm, scene=runner.arm, target=np.asarray(skill.path),
+                         run=repro_run, dt=skill.dt)
+    print(f"report.html written (rollout animation: {len(frames.frames)} frames, backend {frames.backend}"
+          + (f"; skipped {frames.skipped}" if frames.skipped else "") + ")", flush=True)
     return results
+
+
+def _identification_ellipsoids(results: dict, subject, path):
+    """Identified per-axis K (diagonal) against the subject's true 3x3 endpoint K at each activation level,
+    side by side (the level's ellipsoids are placed 0.25 m apart along x for display)."""
+    from . import human, plot
+
+    idn = results["identification"]
+    q = jnp.asarray(human.POSTURE_ZHANG2025, subject.k_gain.dtype)
+    k_true = np.asarray(jax.jit(jax.vmap(lambda c: human.endpoint_impedance(subject, q, c).K))(
+        jnp.asarray(idn["levels"], subject.k_gain.dtype)), dtype=float)
+    k_id, centers = [], []
+    for i in range(len(idn["levels"])):
+        diag = np.asarray(idn["K"][i], dtype=float)
+        centers.append([0.25 * i, 0.0, 0.0])
+        k_id.append(np.diag(diag) if np.all(np.isfinite(diag) & (diag > 0)) else None)
+    ok = [i for i, k in enumerate(k_id) if k is not None]
+    centers = np.asarray(centers)
+    groups = {"identified (per-axis K)": (np.stack([k_id[i] for i in ok]), centers[ok])} if ok else {}
+    groups["true endpoint K (3x3)"] = (k_true, centers)
+    title = "levels " + ", ".join(f"{v:.0%}" for v in idn["levels"]) + " (left to right)"
+    fig = plot.stiffness_ellipsoids(groups, projections=("xy", "xz"), title=title, path=path)
+    return fig
+
+
+def _trajectory_ellipsoids(pos, stiffness, path, n: int = 14):
+    """The robot's diagonal admittance stiffness ``(T, 3)`` as ellipsoids at ``n`` points of the tool path."""
+    from . import plot
+
+    pos, stiffness = np.asarray(pos, dtype=float), np.asarray(stiffness, dtype=float)
+    # evenly spaced along the path (the holds at its ends would crowd index-spaced samples)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
+    idx = np.unique(np.searchsorted(arc, np.linspace(0, arc[-1], n)).clip(0, len(pos) - 1))
+    k = np.stack([np.diag(np.maximum(s, 1e-6)) for s in stiffness[idx]])
+    return plot.stiffness_ellipsoids({"robot stiffness (x2 human)": (k, pos[idx])}, trajectory=pos,
+                                     projections=("xz",), title="along the reproduction", path=path)
+
+
+def _html_tables(r: dict) -> dict:
+    idn, emg, tasks = r["identification"], r["emg_map"], r["tasks"]
+    ident = []
+    for i, lv in enumerate(idn["levels"]):
+        for src, kk, bb in (("identified", idn["K"][i], idn["B"][i]), ("truth", idn["true_K"][i], idn["true_B"][i])):
+            ident.append({"level": f"{lv:.0%}", "source": src, **{f"K_{a} (N/m)": kk[j] for j, a in enumerate("xyz")},
+                          **{f"B_{a} (N s/m)": bb[j] for j, a in enumerate("xyz")},
+                          "accepted windows": sum(idn["accepted_windows"][i]) if src == "identified" else ""})
+    emg_rows = [{"axis": a, "T_K fit": emg["T_K"][j], "T_K true": emg["true_T_K"][j], "K0 fit": emg["K0"][j],
+                 "K0 true": emg["true_K0"][j], "R^2": emg["r2"][j],
+                 "demo stiffness RMSE (N/m)": emg["demo_stiffness_rmse_N_per_m"][j]} for j, a in enumerate("XYZ")]
+    task_rows = [{"task": name, "success": f"{t['success_rate']:.0%}", "margin mm mean": t["margin_mm_mean"],
+                  "margin mm min": t["margin_mm_min"], "peak band force N": t["peak_band_force_N"],
+                  "mean stiffness N/m": t["mean_stiffness_N_per_m"],
+                  "max tracking error mm": t["max_tracking_error_mm"],
+                  "damping ratio": t["damping_ratio"]} for name, t in tasks.items()]
+    tun = r["tuning"]
+    tuning = [{"train variations": tun["train_variations"], "held-out variations": tun["held_out_variations"],
+               "Adam steps": tun["steps"], "learning rate": tun["learning_rate"], "rollouts": tun["rollouts"],
+               "seconds": tun["seconds"], "loss first": tun["loss_history"][0] if tun["loss_history"] else float("nan"),
+               "loss last": tun["loss_history"][-1] if tun["loss_history"] else float("nan"),
+               "train success": tun["train_success_rate"], "gradients finite": tun["grad_all_finite"]}]
+    sk = r["skill"]
+    return {"Identification vs truth": (ident, f"max relative error K {idn['K_max_rel_error']:.1%}, "
+                                               f"B {idn['B_max_rel_error']:.1%}"),
+            "sEMG-to-stiffness map K = T_K S + K0": (emg_rows, "demonstration stiffness relative RMSE "
+                                                     f"{emg['demo_stiffness_rel_rmse']:.1%} (through the true map "
+                                                     f"{emg['demo_stiffness_rel_rmse_true_map']:.1%})"),
+            "Skill (DMP of motion and stiffness)": [{"kernels": sk["n_basis"], "duration s": sk["duration_s"],
+                                                     "path RMSE mm": sk["dmp_position_rmse_mm"],
+                                                     "demo samples": sk["demo_samples"]}],
+            "Band tasks": task_rows, "Tuning": tuning,
+            "Wall time (s)": [dict(r["seconds"].items())]}
+
+
+def html_report(out, results: dict, *, subject, scene, target, run: dict, dt: float, frames: int = 60,
+                width: int = 320, height: int = 240, backend: str = "auto"):
+    """Write ``OUT/report.html`` from a finished run: the :func:`run` tables, its figures (:data:`PLOTS`),
+    the stiffness ellipsoids (:data:`HTML_PLOTS`) and ``OUT/reproduction.gif``, the nominal reproduction
+    ``run`` (``pos``, ``stiffness`` ``(T, 3)`` at ``dt``) of the band ``scene`` rendered at ``frames``
+    frames (joint angles from the tool path by IK, :func:`jaxskill.render.tool_path_qpos`).
+    Returns the :class:`jaxskill.render.Frames` (which backend drew them)."""
+    from . import render, report
+
+    out = Path(out)
+    _identification_ellipsoids(results, subject, out / "stiffness_identified.png")
+    _trajectory_ellipsoids(run["pos"], run["stiffness"], out / "stiffness_trajectory.png")
+    pos = np.asarray(run["pos"], dtype=float)
+    idx = render.frame_indices(pos.shape[0], dt, 1.0 / dt, max_frames=frames)
+    qpos, ik_err = render.tool_path_qpos(scene, pos[idx])
+    step = (idx[-1] - idx[0]) * dt / max(len(idx) - 1, 1)
+    shown = render.render_frames(scene, qpos, step, fps=1.0 / step, max_frames=None, backend=backend, width=width,
+                                 height=height, target=target)
+    render.write_animation(out / ANIMATION, shown)
+    caption = (f"10 lb reproduction (nominal), {len(shown.frames)} frames at {shown.fps:.1f} fps, drawn by "
+               f"'{shown.backend}'" + (f" (skipped: {shown.skipped})" if shown.skipped else "")
+               + f"; tool path -> joint angles by IK, max residual {1e3 * float(ik_err.max()):.2f} mm/mrad. "
+               "Dark line: DMP reference; blue: the tool's path; red: the band.")
+    images = {caption_: out / name for name, caption_ in {**PLOTS, **HTML_PLOTS}.items() if (out / name).exists()}
+    title = f"jaxskill pipeline (seed {results['seed']}{', quick' if results['quick'] else ''})"
+    intro = ("Built-in synthetic human -> perturbation experiment -> endpoint impedance -> sEMG-to-stiffness map "
+             f"-> elastic-band demonstration -> DMP -> UR5 in MJX (10 lb band) -> {results['band_lb']:g} lb band.")
+    report.write_html(out, results, images=images, tables=_html_tables(results), animation=(out / ANIMATION, caption),
+                      title=title, intro=intro)
+    return shown
 
 
 def _plot_loss(path, loss):

@@ -12,6 +12,10 @@ with ``path``, writes a PNG atomically).
 * :func:`alignment`: channels before and after time warping, with the mean (seed 002 Fig. 6).
 * :func:`stiffness_generalization`: demonstrated, reproduced and generalized stiffness profiles with the
   segment boundaries (seed 002 Fig. 7(a)).
+* :func:`stiffness_ellipsoids`: endpoint stiffness ellipsoids (3x3 K, eigen-decomposition of its symmetric
+  part: :func:`stiffness_axes`, :func:`ellipsoid_surface`, :func:`ellipse_outline`) in 3-D and projected
+  onto coordinate planes, along a trajectory or across poses; :func:`pose_ellipsoids` draws the synthetic
+  human's at seed 003's poses for low and high co-contraction (seed 003 Fig. 2).
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["dmp_reproduction", "gmm_ellipses", "hsmm_states", "loss_curves", "parity", "segmentation", "alignment",
-           "stiffness_generalization", "emg_stiffness", "save", "pyplot"]
+           "stiffness_generalization", "emg_stiffness", "stiffness_axes", "ellipsoid_surface", "ellipse_outline",
+           "stiffness_ellipsoids", "pose_ellipsoids", "save", "pyplot"]
 
 
 def pyplot():
@@ -328,3 +333,189 @@ def emg_stiffness(res, *, paper=None, path=None):
         save(fig, path)
         plt.close(fig)
     return fig
+
+
+# --------------------------------------------------------------------------- stiffness ellipsoids (seed 003 Fig. 2)
+
+_PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
+
+
+def stiffness_axes(K, *, symmetrize: bool = False, rtol: float = 1e-5):
+    """Principal stiffnesses and directions of endpoint stiffness matrices ``K (..., 3, 3)`` (N/m).
+
+    The stiffness ellipsoid of ``K`` has semi-axes along the eigenvectors of its symmetric part, with
+    lengths proportional to the eigenvalues (seed 003 Fig. 2: the size is the stiffness magnitude).
+    ``K`` must be symmetric up to round-off (relative Frobenius asymmetry ``<= rtol``) and positive
+    definite; ``symmetrize=True`` uses the symmetric part of a non-symmetric estimate instead (a
+    least-squares K has an antisymmetric, non-conservative part the ellipsoid cannot show).
+
+    Returns:
+        ``(lengths (..., 3), directions (..., 3, 3))`` in float64: eigenvalues in ascending order (N/m)
+        and the unit eigenvectors as the columns of ``directions``.
+
+    Raises:
+        ValueError: wrong shape, non-finite, non-symmetric (without ``symmetrize``) or not positive definite.
+    """
+    K = np.asarray(K, dtype=np.float64)
+    if K.ndim < 2 or K.shape[-2:] != (3, 3):
+        raise ValueError(f"K must have shape (..., 3, 3), got {K.shape}.")
+    if not np.all(np.isfinite(K)):
+        raise ValueError("K must be finite; it has NaN or inf entries.")
+    kt = np.swapaxes(K, -1, -2)
+    norm = np.linalg.norm(K, axis=(-2, -1))
+    asym = np.linalg.norm(K - kt, axis=(-2, -1)) / np.where(norm > 0, norm, 1.0)
+    if not symmetrize and np.any(asym > rtol):
+        raise ValueError(f"K must be symmetric: relative asymmetry ||K - K^T|| / ||K|| is {float(asym.max()):.3g} "
+                         f"(tolerance {rtol:g}); pass symmetrize=True to draw its symmetric part.")
+    vals, vecs = np.linalg.eigh(0.5 * (K + kt))
+    if np.any(vals[..., 0] <= 0):
+        raise ValueError("K must be positive definite: its smallest eigenvalue is "
+                         f"{float(vals[..., 0].min()):.6g} N/m.")
+    return vals, vecs
+
+
+def ellipsoid_surface(K, center=(0.0, 0.0, 0.0), scale: float = 1e-3, n: int = 20, *, symmetrize: bool = False):
+    """Surface points ``(3, n, n)`` (x, y, z grids, m) of the stiffness ellipsoid of one ``K (3, 3)`` at
+    ``center``: semi-axes ``scale * eigenvalue`` (m per N/m) along the eigenvectors (:func:`stiffness_axes`)."""
+    vals, vecs = stiffness_axes(K, symmetrize=symmetrize)
+    if vals.shape != (3,):
+        raise ValueError(f"K must be one (3, 3) matrix, got shape {np.shape(K)}.")
+    if not scale > 0:
+        raise ValueError(f"scale must be > 0 m per N/m, got {scale!r}.")
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n))
+    sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)])
+    pts = np.einsum("ij,j,jkl->ikl", vecs, scale * vals, sphere)
+    return pts + np.asarray(center, dtype=np.float64).reshape(3, 1, 1)
+
+
+def ellipse_outline(K, dims=(0, 1), center=(0.0, 0.0, 0.0), scale: float = 1e-3, n: int = 100, *,
+                    symmetrize: bool = False):
+    """Outline ``(n, 2)`` (m) of the stiffness ellipsoid's projection (its shadow) onto the plane of the
+    coordinates ``dims``: the ellipsoid ``{c + A^{1/2} u : |u| <= 1}`` with ``A = (scale K_s)^2`` projects
+    onto the ellipse of ``P A P^T``, ``P`` selecting ``dims``."""
+    vals, vecs = stiffness_axes(K, symmetrize=symmetrize)
+    if vals.shape != (3,):
+        raise ValueError(f"K must be one (3, 3) matrix, got shape {np.shape(K)}.")
+    dims = list(dims)
+    if len(dims) != 2 or len(set(dims)) != 2 or not all(d in (0, 1, 2) for d in dims):
+        raise ValueError(f"dims must be two different axes out of 0, 1, 2, got {dims}.")
+    shape = (vecs * (scale * vals) ** 2) @ vecs.T
+    w, v = np.linalg.eigh(shape[np.ix_(dims, dims)])
+    t = np.linspace(0, 2 * np.pi, n)
+    circle = np.stack([np.cos(t), np.sin(t)])
+    return (v @ (np.sqrt(np.maximum(w, 0))[:, None] * circle)).T + np.asarray(center, dtype=np.float64)[dims]
+
+
+def _auto_scale(groups):
+    """m per N/m such that the largest semi-axis is ~0.45 of the typical spacing of the centres (or 5 cm)."""
+    centers = np.concatenate([c for _, c in groups.values()])
+    k_max = max(float(stiffness_axes(k, symmetrize=True)[0].max()) for k, _ in groups.values())
+    uniq = np.unique(np.round(centers, 6), axis=0)
+    if len(uniq) > 1:
+        dist = np.linalg.norm(uniq[:, None] - uniq[None], axis=-1)
+        spacing = float(np.median(np.where(dist > 0, dist, np.inf).min(1)))
+        return 0.45 * spacing / k_max
+    return 0.05 / k_max
+
+
+def stiffness_ellipsoids(groups: dict, *, scale: float | None = None, trajectory=None,
+                         projections=("xy", "xz", "yz"), colors=None, symmetrize: bool = False, title: str = "",
+                         show_3d: bool = True, path=None):
+    """Stiffness ellipsoids (seed 003 Fig. 2) in 3-D and their projections onto coordinate planes.
+
+    Args:
+        groups: label -> ``(K (N, 3, 3) N/m, centers (N, 3) m)``: one ellipsoid per pose (along a
+            trajectory or across poses); several groups are overlaid (e.g. low / high co-contraction,
+            identified / true).
+        scale: semi-axis length per unit stiffness (m per N/m); default: the largest ellipsoid spans
+            ~0.45 of the typical spacing of the centres.
+        trajectory: optional ``(T, 3)`` path drawn under the ellipsoids.
+        projections: planes among ``"xy"``, ``"xz"``, ``"yz"`` (one 2-D panel each).
+        colors: one matplotlib colour per group (default: blue, grey, then the colour cycle).
+        symmetrize: draw the symmetric part of non-symmetric K (see :func:`stiffness_axes`).
+    """
+    plt = pyplot()
+    if not groups:
+        raise ValueError("groups must hold at least one label -> (K, centers) entry.")
+    parsed = {}
+    for label, (k, c) in groups.items():
+        k, c = np.asarray(k, dtype=np.float64), np.asarray(c, dtype=np.float64)
+        if k.ndim == 2:
+            k, c = k[None], c.reshape(1, 3)
+        if k.ndim != 3 or k.shape[1:] != (3, 3) or c.shape != (k.shape[0], 3):
+            raise ValueError(f"groups[{label!r}] must be (K (N, 3, 3), centers (N, 3)), got {k.shape} and {c.shape}.")
+        stiffness_axes(k, symmetrize=symmetrize)  # validates every matrix
+        parsed[label] = (k, c)
+    for p in projections:
+        if p not in _PLANES:
+            raise ValueError(f"projections must be among {sorted(_PLANES)}, got {p!r}.")
+    scale = _auto_scale(parsed) if scale is None else float(scale)
+    colors = colors or (["tab:blue", "0.45"] + [f"C{i}" for i in range(2, 10)])[: len(parsed)]
+    n_panels = int(show_3d) + len(projections)
+    fig = plt.figure(figsize=(4.2 * n_panels, 4.2))
+    traj = None if trajectory is None else np.asarray(trajectory, dtype=np.float64)
+    col = 1
+    if show_3d:
+        ax = fig.add_subplot(1, n_panels, col, projection="3d")
+        col += 1
+        for (label, (k, c)), color in zip(parsed.items(), colors):
+            for i in range(k.shape[0]):
+                x, y, z = ellipsoid_surface(k[i], c[i], scale, 16, symmetrize=symmetrize)
+                ax.plot_surface(x, y, z, color=color, alpha=0.35, linewidth=0, shade=True,
+                                label=label if i == 0 else None)
+        if traj is not None:
+            ax.plot(*traj.T, "k", lw=1)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        ax.set_box_aspect((1, 1, 1))
+        pts = np.concatenate([c for _, c in parsed.values()] + ([traj] if traj is not None else []))
+        k_max = max(float(stiffness_axes(k, symmetrize=True)[0].max()) for k, _ in parsed.values())
+        mid, half = 0.5 * (pts.min(0) + pts.max(0)), 0.5 * float(np.max(pts.max(0) - pts.min(0))) + scale * k_max
+        for set_lim, m in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid):
+            set_lim(m - half, m + half)
+        ax.legend(fontsize=7, loc="upper left")
+    for p in projections:
+        ax = fig.add_subplot(1, n_panels, col)
+        col += 1
+        dims = _PLANES[p]
+        if traj is not None:
+            ax.plot(traj[:, dims[0]], traj[:, dims[1]], "k", lw=1, alpha=0.6)
+        for (label, (k, c)), color in zip(parsed.items(), colors):
+            for i in range(k.shape[0]):
+                e = ellipse_outline(k[i], dims, c[i], scale, symmetrize=symmetrize)
+                ax.fill(e[:, 0], e[:, 1], color=color, alpha=0.25, lw=0)
+                ax.plot(e[:, 0], e[:, 1], color=color, lw=1.2, label=label if i == 0 else None)
+            ax.plot(c[:, dims[0]], c[:, dims[1]], ".", color=color, ms=3)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel(f"{p[0]} (m)")
+        ax.set_ylabel(f"{p[1]} (m)")
+        ax.set_title(f"{p} projection", fontsize=9)
+        ax.grid(alpha=0.3)
+    if not show_3d and projections:
+        fig.axes[0].legend(fontsize=7)
+    fig.suptitle((title + "  " if title else "") + f"(semi-axis 1 cm = {0.01 / scale:.0f} N/m)", fontsize=10)
+    fig.tight_layout()
+    if path is not None:
+        save(fig, path)
+        plt.close(fig)
+    return fig
+
+
+def pose_ellipsoids(arm=None, poses=None, levels=(0.1, 0.6), *, projections=("xy", "xz"), path=None):
+    """Seed 003 Fig. 2 analog: the synthetic human's endpoint stiffness ellipsoids at the grip point of
+    each pose ``(P, 5)`` (default :data:`jaxskill.human.POSES_SRIVASTAVA2025`) for low and high
+    co-contraction ``levels`` (blue and grey), from :func:`jaxskill.human.endpoint_impedance`."""
+    import jax
+
+    from . import human
+
+    arm = human.default_subject() if arm is None else arm
+    poses = np.asarray(human.POSES_SRIVASTAVA2025 if poses is None else poses)
+    centers = np.asarray(jax.vmap(lambda q: human.forward_kinematics(arm, q))(poses))
+    groups = {}
+    for lv in levels:
+        k = jax.vmap(lambda q, c=lv: human.endpoint_impedance(arm, q, c).K)(poses)
+        groups[f"co-contraction {lv:.0%}"] = (np.asarray(k), centers)
+    return stiffness_ellipsoids(groups, projections=projections, title="endpoint stiffness across poses",
+                                path=path)
