@@ -49,8 +49,12 @@ PAPER_TABLE3 = {
     ("joints", "axis"): (0.344, 0.537, 0.358, 0.690, 0.413, 0.387, 0.372),
     ("emg", "joints", "axis"): (0.380, 0.408, 0.355, 0.714, 0.339, 0.568, 0.358),
 }
-MODELS = {"mlp": ("TCN-MLP", "mlp", 0.0), "pinn0": ("TCN-PINN (lambda = 0)", "pinn", 0.0),
-          "pinn": ("TCN-PINN (lambda > 0)", "pinn", 0.4)}
+# key -> (label, kind, lambda, physics form of eq. 8); "pinnrow" reconstructs the force from the 3-D motion with
+# predicted off-axis entries (jaxskill.pinn.models.reconstructed_force); the thesis has no such row
+MODELS = {"mlp": ("TCN-MLP", "mlp", 0.0, "axis"), "pinn0": ("TCN-PINN (lambda = 0)", "pinn", 0.0, "axis"),
+          "pinn": ("TCN-PINN (lambda > 0)", "pinn", 0.4, "axis"),
+          "pinnrow": ("TCN-PINN (lambda > 0, row eq. 8)", "pinn", 0.4, "row")}
+TRAIN_ORDER = ("pinn", "pinn0", "mlp", "pinnrow")  # the headline comparison first
 
 
 def configurations(targets, ablation: bool, **train):
@@ -60,9 +64,10 @@ def configurations(targets, ablation: bool, **train):
     from jaxskill.pinn.training import TrainConfig
 
     def table2(tgt):
-        return {f"{key}-{data}-{tgt}": (TrainConfig(kind=kind, lam_max=lam, targets=tgt, **train), data,
+        return {f"{key}-{data}-{tgt}": (TrainConfig(kind=MODELS[key][1], lam_max=MODELS[key][2],
+                                                    physics=MODELS[key][3], targets=tgt, **train), data,
                                         ("II", key, data))
-                for data in ("all", "static") for key, (_, kind, lam) in reversed(list(MODELS.items()))}
+                for data in ("all", "static") for key in TRAIN_ORDER}
 
     out = table2(targets[0])
     if ablation:
@@ -263,10 +268,13 @@ def tables(results, args):
     for tgt in args.targets:
         lines += ["", f"Table II analog, targets = {tgt} parameters (thesis: one subject, OLS targets)", head]
         for data in ("static", "all"):
-            for key, (label, _, _) in MODELS.items():
+            for key, (label, *_) in MODELS.items():
                 name = f"{key}-{data}-{tgt}"
                 d = "static" if data == "static" else "static+dynamic"
-                lines.append(_row(f"paper {label}, {d}", PAPER_TABLE2[(key, data)]))
+                if (key, data) in PAPER_TABLE2:
+                    lines.append(_row(f"paper {label}, {d}", PAPER_TABLE2[(key, data)]))
+                elif name in results:
+                    lines.append(f"{label}, {d}")
                 if name in results:
                     lines.append(_row("  ours, held-out windows", _ours(results[name], "held_out_windows")))
                     lines.append(_row("  ours, held-out subjects", _ours(results[name], "held_out_subjects")))

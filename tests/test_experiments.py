@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 from conftest import load_experiment as _load
 
@@ -17,6 +18,25 @@ def test_identification_quick(tmp_path):
 
     K = np.asarray(saved["K"])
     assert np.all(np.diff(K, axis=0) > 0) and np.all(K[:, 2] < K[:, :2].min(axis=1))
+    # seed 003 Fig. 2: the six poses at low and high co-contraction, identified per-axis K vs the true K
+    import jax
+    from PIL import Image
+
+    from jaxskill import human
+
+    poses = saved["poses"]
+    Kp, Kt = np.asarray(poses["K"]), np.asarray(poses["true_K"])
+    assert Kp.shape == (2, 6, 3) and Kt.shape == (2, 6, 3, 3)
+    arm = human.default_subject()
+    for i, lv in enumerate(poses["levels"]):  # the truth is the subject's endpoint K at each pose
+        ref = jax.vmap(lambda q, c=lv: human.endpoint_impedance(arm, q, c).K)(human.POSES_SRIVASTAVA2025)
+        np.testing.assert_allclose(Kt[i], np.asarray(ref), rtol=1e-4)
+    diag = np.diagonal(Kt, axis1=-2, axis2=-1)
+    assert np.all(diag[1] > diag[0]) and np.all(np.isfinite(Kp))
+    assert np.median(np.abs(Kp / diag - 1)) < 0.08 and np.max(np.abs(Kp / diag - 1)) < 0.3
+    sheet = Image.open(tmp_path / "stiffness_poses.png")
+    assert sheet.height > 2 * sheet.width / 3  # three rows of panels: truth, then each level
+    assert len(np.unique(np.asarray(sheet.convert("RGB")).reshape(-1, 3), axis=0)) > 50
 
 
 def test_wrist_tooling(tmp_path):
@@ -47,13 +67,23 @@ def test_hsmm_pushing_quick(tmp_path):
     assert c["condition 3"]["success_rate"] == 1.0
     assert c["condition 3"]["force_std_in_contact_N"] > c["condition 1"]["force_std_in_contact_N"]
     assert (tmp_path / "fig8_conditions.png").stat().st_size > 10_000
+    # condition 1's nominal reproduction, animated: it pushes both objects, the frames change, the IK
+    # that turns its tip path into joint angles is exact (tests/test_render.py checks it independently)
+    from PIL import Image, ImageSequence
+
+    anim = json.loads((tmp_path / "results.json").read_text())["info"]["animation"]
+    assert anim["pushed"] == [True, True] and anim["ik_max_error_mm"] < 0.1
+    gif = Image.open(tmp_path / "pushing.gif")
+    frames = [np.asarray(f.convert("RGB"), dtype=int) for f in ImageSequence.Iterator(gif)]
+    assert 40 <= len(frames) == anim["frames"] <= 60 and gif.size == (320, 240)
+    assert np.abs(frames[0] - frames[-1]).mean() > 1.0
 
 
 @pytest.mark.slow
 def test_pinn_impedance_quick(tmp_path):
     res = _load("pinn_impedance").main(["--quick", "--no-ablation", "--out", str(tmp_path)])
     saved = {p.stem: json.loads(p.read_text()) for p in (tmp_path / "results").glob("*.json")}
-    assert set(saved) == set(res["results"]) and len(saved) == 6  # the Table II configurations
+    assert set(saved) == set(res["results"]) and len(saved) == 8  # the Table II configurations
     assert json.loads((tmp_path / "results.json").read_text())["results"].keys() == saved.keys()
     for r in saved.values():
         for where in ("held_out_windows", "held_out_subjects"):

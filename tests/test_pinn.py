@@ -74,6 +74,40 @@ def test_physics_loss_matches_eq8_by_hand():
     np.testing.assert_allclose(w, np.array([[3.0, 1.0]]) / 2.0, rtol=1e-5)
 
 
+def test_row_form_of_eq8_by_hand():
+    """F_i = sum_j (M_ij a_j + D_ij v_j + K_ij e_j): the diagonal from params, the off-axis entries from
+    coupling; with zero coupling it is the axis form on the first column."""
+    params = jnp.array([[1.0, 2.0, 3.0]])
+    coupling = jnp.array([[[0.5, -1.0], [0.0, 2.0], [10.0, 0.0]]])  # M_ij, M_ik; D_ij, D_ik; K_ij, K_ik
+    acc = jnp.array([[[1.0, 2.0, 0.0], [0.0, 0.0, 1.0]]])  # (B=1, T=2, 3): along, other, other
+    vel = jnp.array([[[0.0, 0.0, 1.0], [1.0, 1.0, 0.0]]])
+    disp = jnp.array([[[1.0, 0.1, 0.0], [1.0, 0.0, 0.0]]])
+    # t0: M: 1*1 + 0.5*2 = 2; D: 2*1 (v_k=1) = 2; K: 3*1 + 10*0.1 = 4 -> 8
+    # t1: M: -1*1 = -1; D: 2*1 + 0*1 = 2; K: 3 -> 4
+    np.testing.assert_allclose(pinn.reconstructed_force(params, acc, vel, disp, coupling), [[8.0, 4.0]], rtol=1e-6)
+    np.testing.assert_allclose(pinn.reconstructed_force(params, acc, vel, disp, jnp.zeros_like(coupling)),
+                               pinn.reconstructed_force(params, acc[..., 0], vel[..., 0], disp[..., 0]))
+    f = jnp.array([[8.0, 4.0]])
+    assert float(pinn.physics_loss(params, acc, vel, disp, f, 1.0, coupling=coupling)) == 0.0
+    # the weights come from the along-axis signals, as in the axis form
+    np.testing.assert_allclose(pinn.physics_loss(params, acc, vel, disp, f + 1.0, 2.0, coupling=coupling),
+                               jnp.mean(0.25 * pinn.excitation_weights(acc[..., 0], vel[..., 0], disp[..., 0])),
+                               rtol=1e-6)
+    g = jax.grad(lambda c: pinn.physics_loss(params, acc, vel, disp, f + 1.0, 2.0, coupling=c))(coupling)
+    assert np.all(np.isfinite(g)) and np.abs(np.asarray(g)).sum() > 0
+
+
+def test_coupling_outputs_leave_the_estimate_path_alone():
+    x = jax.random.normal(jax.random.PRNGKey(0), (4, 49, 37))
+    m = pinn.TCNPINN(jax.random.PRNGKey(1), coupling=True)
+    diag, coup, _ = m.batched_full(x, None, key=jax.random.PRNGKey(2), inference=True)
+    assert diag.shape == (4, 3) and coup.shape == (4, 3, 2) and bool(jnp.all(diag > 0))
+    np.testing.assert_array_equal(pinn.apply(m, None, x, jax.random.PRNGKey(2), inference=True)[0], diag)
+    one, _ = jax.jit(lambda w: m(w, None, key=jax.random.PRNGKey(2), inference=True))(x[1])
+    np.testing.assert_allclose(one, diag[1], rtol=1e-5, atol=1e-6)
+    assert pinn.TCNPINN(jax.random.PRNGKey(1)).batched_full(x, None, key=jax.random.PRNGKey(2))[1] is None
+
+
 def test_cosine_warmup():
     lam = [float(pinn.physics_weight(s, 100)) for s in (0, 50, 100, 500)]
     np.testing.assert_allclose(lam, [0.0, 0.2, 0.4, 0.4], atol=1e-6)

@@ -9,6 +9,7 @@ import pytest
 
 from jaxskill import checkpoint, human, perturb
 from jaxskill.pinn import dataset as D
+from jaxskill.pinn import models as pinn_models
 from jaxskill.pinn import training as T
 
 SMALL = D.Protocol(poses=(0,), reps_low=2, reps_high=1, reps_dynamic=1, duration=30.0, pulses=6)
@@ -37,13 +38,26 @@ def test_dataset_follows_the_protocol(windows):
     np.testing.assert_allclose(np.einsum("ntd,nd->nt", f3, ax[:, 0]), ws.force, atol=1e-4)
     # co-contraction: high trials above the thesis's split at C = 0.1, and their K larger
     assert ws.cocontraction[ws.high].min() > 0.1 > ws.cocontraction[~ws.high].max()
-    # ground truth is the subject's directional impedance, positive; the OLS estimate tracks it
+    # ground truth is the subject's directional impedance at the onset, positive; the OLS estimate tracks it
     assert (ws.target_true > 0).all()
+    arm = jax.tree.map(lambda a: a[0], human.sample_population(jax.random.PRNGKey(0), 2, n_channels=7))
+    i = int(np.nonzero((ws.subject == 0) & ~ws.dynamic)[0][0])
+    m, b, k = human.directional_impedance(
+        human.endpoint_impedance(arm, jnp.asarray(human.POSES_SRIVASTAVA2025[0]), ws.cocontraction[i]))
+    a = ws.axis[i]
+    np.testing.assert_allclose(ws.target_true[i], [m[a], b[a], k[a]], rtol=0.02)  # the onset's small displacement
     ok = ws.qc
     assert ok.mean() > 0.8
     r = np.corrcoef(np.log(ws.target_ols[ok, 2]), np.log(ws.target_true[ok, 2]))[0, 1]
     assert r > 0.8, r
     assert np.median(np.abs(ws.target_ols[ok, 2] / ws.target_true[ok, 2] - 1)) < 0.4
+    # the pulse frame: column 0 is the along-axis signal; the others the signed off-axis motion channels
+    acc3, vel3, disp3 = D.pulse_frame(ws)
+    for three, along in ((acc3, ws.acc), (vel3, ws.vel), (disp3, ws.disp)):
+        np.testing.assert_allclose(three[..., 0], along, atol=1e-5)
+    j = int(np.nonzero(ws.axis == 1)[0][0])
+    sign = ws.x[j, 0, 23]
+    np.testing.assert_allclose(disp3[j, :, 1:], sign * ws.x[j][:, [25, 27]], atol=1e-7)
 
 
 def test_dynamic_trial_follows_the_path_and_keeps_the_physics():
@@ -192,3 +206,29 @@ def test_train_pinn_command_writes_a_resumable_estimator(windows, tmp_path, caps
     assert (tmp_path / "run" / "metrics.json").read_text() == first
     assert checkpoint.latest_step(tmp_path / "run" / "checkpoints") == 1
     assert cli.main(["train-pinn", str(tmp_path / "x"), "--windows", str(tmp_path / "none.npz")]) == 2
+
+
+def test_row_form_physics_is_consistent_with_the_true_impedance(windows):
+    """With the subject's true 3x3 rows the row form of eq. 8 explains the measured force far better than the
+    axis form explains it with the true diagonal: the axis form misses the off-axis motion's force, which is
+    why it biases the estimate (benchmarks/NOTES.md)."""
+    ws = windows.select(~windows.dynamic & windows.qc)
+    subjects = human.sample_population(jax.random.PRNGKey(0), 2, n_channels=7)
+    q = jnp.asarray(human.POSES_SRIVASTAVA2025[0])
+    order = np.array([[0, 1, 2], [1, 0, 2], [2, 0, 1]])
+
+    def rows(n):
+        arm = jax.tree.map(lambda a: a[ws.subject[n]], subjects)
+        imp = human.endpoint_impedance(arm, q, ws.cocontraction[n])
+        o = order[ws.axis[n]]
+        return np.stack([np.asarray(m)[o[0], o] for m in (imp.M, imp.B, imp.K)])  # (3 params, 3 axes)
+
+    r = np.stack([rows(n) for n in range(len(ws))])
+    acc3, vel3, disp3 = (jnp.asarray(a) for a in D.pulse_frame(ws))
+    f = jnp.asarray(ws.force)
+    f_scale = float(np.median(np.abs(ws.force)))
+    row = float(pinn_models.physics_loss(jnp.asarray(r[:, :, 0]), acc3, vel3, disp3, f, f_scale,
+                                         coupling=jnp.asarray(r[:, :, 1:])))
+    axis = float(pinn_models.physics_loss(jnp.asarray(r[:, :, 0]), acc3[..., 0], vel3[..., 0], disp3[..., 0], f,
+                                          f_scale))
+    assert row < 0.3 * axis, (row, axis)

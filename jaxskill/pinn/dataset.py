@@ -18,9 +18,10 @@ Its 37 input channels, in this order (:data:`CHANNEL_GROUPS`):
 The TCN-MLP uses the first 25 (``emg``, ``joints``, ``axis``); the TCN-PINN all 37. Two targets per window:
 ``target_ols``, the windowed OLS estimate of eq. 4 (what the thesis trained on), and ``target_true``, the
 subject's directional impedance along the pulse axis at the posture and co-contraction of the onset
-(:func:`jaxskill.human.directional_impedance`). Windows are QC-gated as in seed 003 (positive OLS
-parameters, peak force >= 0.8 N, peak displacement >= 2 mm); failing windows are kept and flagged in
-``qc`` so nothing is dropped silently.
+(:func:`jaxskill.human.directional_impedance`). (On a clean trial the 1-D OLS fit measures an apparent
+impedance between it and the diagonal of the 3-D endpoint impedance: benchmarks/NOTES.md.) Windows are
+QC-gated as in seed 003 (positive OLS parameters, peak force >= 0.8 N, peak displacement >= 2 mm);
+failing windows are kept and flagged in ``qc`` so nothing is dropped silently.
 """
 
 from __future__ import annotations
@@ -135,6 +136,19 @@ class WindowSet(eqx.Module):
         if kind not in ("true", "ols"):
             raise ValueError(f"targets must be 'true' or 'ols', got {kind!r}.")
         return self.target_true if kind == "true" else self.target_ols
+
+
+def pulse_frame(ws: WindowSet):
+    """Acceleration, velocity and displacement of every window in its pulse's frame: ``(N, 49, 3)`` each,
+    columns the pulse axis, then the two other axes in x, y, z order, all times the pulse's sign, from the
+    baseline-corrected ``motion`` channels (column 0 equals ``ws.acc`` / ``ws.vel`` / ``ws.disp``). What the row
+    form of eq. 8 needs (:func:`jaxskill.pinn.models.reconstructed_force`)."""
+    a, _ = CHANNEL_GROUPS["motion"]
+    order = np.array([[0, 1, 2], [1, 0, 2], [2, 0, 1]])[np.asarray(ws.axis)]  # (N, 3) world axis per column
+    ax0, ax1 = CHANNEL_GROUPS["axis"]
+    sign = np.take_along_axis(np.asarray(ws.x[:, 0, ax0:ax1]), np.asarray(ws.axis)[:, None], 1)  # (N, 1)
+    pick = lambda first: np.take_along_axis(ws.x[..., a + first:a + first + 3], order[:, None, :], 2)  # noqa: E731
+    return tuple(sign[:, None, :] * pick(first) for first in (6, 3, 0))  # acc, vel, disp
 
 
 def concatenate(sets) -> WindowSet:
@@ -345,5 +359,5 @@ def load(path: str | os.PathLike) -> WindowSet:
     return ws
 
 
-__all__ = ["Protocol", "WindowSet", "make_dataset", "concatenate", "channel_indices", "CHANNEL_GROUPS",
+__all__ = ["Protocol", "WindowSet", "make_dataset", "concatenate", "pulse_frame", "channel_indices", "CHANNEL_GROUPS",
            "MLP_GROUPS", "PINN_GROUPS", "RATE", "save", "load"]

@@ -273,37 +273,57 @@ class TCNMLP(eqx.Module):
 class TCNPINN(eqx.Module):
     """Seed 003's TCN-PINN (Table I, second column): three heads on a GroupNorm encoder, so it is
     stateless; ``state`` passes through unchanged (None is fine). One window ``(49, 37)`` -> ``[M, D, K]``;
-    :meth:`batched` on ``(B, 49, 37)`` -> ``(B, 3)`` (each window normalized on its own)."""
+    :meth:`batched` on ``(B, 49, 37)`` -> ``(B, 3)`` (each window normalized on its own).
+
+    ``coupling=True`` widens each head's last layer from 1 to 3 outputs: the Softplus diagonal entry (the
+    estimate) and the two off-axis entries of that parameter's row (e.g. ``K_xy, K_xz`` for a pulse along x),
+    in units of the training median, which only the row form of the physics loss reads
+    (:func:`physics_loss` with ``coupling``; :meth:`batched_full` returns them)."""
 
     encoder: _Encoder
     heads: tuple
     n_channels: int = eqx.field(static=True)
+    coupling: bool = eqx.field(static=True)
 
-    def __init__(self, key: PRNGKeyArray, n_channels: int = CHANNELS_PINN):
+    def __init__(self, key: PRNGKeyArray, n_channels: int = CHANNELS_PINN, coupling: bool = False):
         keys = jax.random.split(key, 4)
         self.encoder = _Encoder(n_channels, 128, (1, 2, 4, 8), "group", 0.1, "silu", keys[0])
-        self.heads = tuple(_Head(128, 128, 1, 0.2, "silu", k) for k in keys[1:])
+        heads = tuple(_Head(128, 128, 3 if coupling else 1, 0.2, "silu", k) for k in keys[1:])
+        if coupling:
+            # the off-axis outputs start at zero, so training starts from the axis form of eq. 8 rather than
+            # from random couplings as large as the diagonal
+            zero = lambda h: eqx.tree_at(lambda h: (h.lin2.weight, h.lin2.bias), h,  # noqa: E731
+                                         (h.lin2.weight.at[1:].set(0.0), h.lin2.bias.at[1:].set(0.0)))
+            heads = tuple(zero(h) for h in heads)
+        self.heads = heads
         self.n_channels = n_channels
+        self.coupling = bool(coupling)
 
     def __call__(self, x, state=None, *, key, inference: bool = False):
         _check_window(x.shape, self.n_channels)
         out, state = self.batched(x[None], state, key=key, inference=inference)
         return out[0], state
 
-    def batched(self, x, state=None, *, key, inference: bool = False, axis_name=None):
+    def batched_full(self, x, state=None, *, key, inference: bool = False, axis_name=None):
+        """``x (B, 49, 37)`` -> ``([M, D, K] (B, 3), coupling (B, 3, 2) or None, state)``."""
         _check_window(x.shape[1:], self.n_channels)
         drop = _Dropout(key, inference)
         h, state = self.encoder.batched(x, state, drop=drop, inference=inference, axis_name=axis_name)
-        out = jnp.concatenate([head.batched(h, drop=drop) for head in self.heads], axis=1)
-        return jax.nn.softplus(out), state
+        out = jnp.stack([head.batched(h, drop=drop) for head in self.heads], axis=1)  # (B, 3, 1 or 3)
+        return jax.nn.softplus(out[..., 0]), (out[..., 1:] if self.coupling else None), state
+
+    def batched(self, x, state=None, *, key, inference: bool = False, axis_name=None):
+        diag, _, state = self.batched_full(x, state, key=key, inference=inference, axis_name=axis_name)
+        return diag, state
 
 
-def init(kind: str, key: PRNGKeyArray):
-    """``(model, state)`` for ``kind`` ``"mlp"`` (TCN-MLP) or ``"pinn"`` (TCN-PINN)."""
+def init(kind: str, key: PRNGKeyArray, *, coupling: bool = False):
+    """``(model, state)`` for ``kind`` ``"mlp"`` (TCN-MLP) or ``"pinn"`` (TCN-PINN, with the off-axis
+    ``coupling`` outputs if asked)."""
     if kind == "mlp":
         return eqx.nn.make_with_state(TCNMLP)(key)
     if kind == "pinn":
-        return TCNPINN(key), None
+        return TCNPINN(key, coupling=coupling), None
     raise ValueError(f"kind must be 'mlp' or 'pinn', got {kind!r}.")
 
 
@@ -345,10 +365,19 @@ def data_loss(pred, target, median, *, weights=None, tau: float = 0.6, beta: flo
     return jnp.sum(w * per)
 
 
-def reconstructed_force(params, acc, vel, disp):
-    """Seed 003 eq. 5 per window: ``F(t) = M a(t) + D v(t) + K e(t)``; ``params (..., 3)``, signals
-    ``(..., T)`` along the pulse axis."""
-    return params[..., 0:1] * acc + params[..., 1:2] * vel + params[..., 2:3] * disp
+def reconstructed_force(params, acc, vel, disp, coupling=None):
+    """Seed 003 eq. 5 per window: ``F(t) = M a(t) + D v(t) + K e(t)`` along the pulse axis.
+
+    Axis form (``coupling=None``): ``params (..., 3)`` ``[M, D, K]``, signals ``(..., T)`` along the signed
+    pulse axis. Row form: the signals ``(..., T, 3)`` in the pulse's frame (along, then the two other
+    axes in x, y, z order, all times the pulse's sign) and ``coupling (..., 3, 2)`` the off-axis entries of
+    each parameter's row, so ``F_i = sum_j (M_ij a_j + D_ij v_j + K_ij e_j)``: the 3-D endpoint impedance's
+    force along the axis, which the axis form misses when the hand moves off the axis."""
+    if coupling is None:
+        return params[..., 0:1] * acc + params[..., 1:2] * vel + params[..., 2:3] * disp
+    row = jnp.concatenate([params[..., None], coupling], axis=-1)  # (..., 3 parameters, 3 axes)
+    term = lambda r, x: jnp.einsum("...j,...tj->...t", r, x)  # noqa: E731
+    return term(row[..., 0, :], acc) + term(row[..., 1, :], vel) + term(row[..., 2, :], disp)
 
 
 def excitation_weights(acc, vel, disp, eps: float = 1e-12):
@@ -359,11 +388,13 @@ def excitation_weights(acc, vel, disp, eps: float = 1e-12):
     return w / (jnp.mean(w) + eps)
 
 
-def physics_loss(params, acc, vel, disp, force, f_scale):
+def physics_loss(params, acc, vel, disp, force, f_scale, coupling=None):
     """Seed 003 eq. 8: ``E_t[((F(t) - F_hat(t)) / F_scale)^2 w(t)]`` over the batch ``(B, T)``;
-    ``f_scale`` the median |F_hat| of the training data (N)."""
-    resid = (reconstructed_force(params, acc, vel, disp) - force) / f_scale
-    return jnp.mean(resid**2 * excitation_weights(acc, vel, disp))
+    ``f_scale`` the median |F_hat| of the training data (N). With ``coupling`` the force is the row form of
+    :func:`reconstructed_force` (signals ``(B, T, 3)``) and ``w(t)`` uses the along-axis signals."""
+    resid = (reconstructed_force(params, acc, vel, disp, coupling) - force) / f_scale
+    along = (acc, vel, disp) if coupling is None else (acc[..., 0], vel[..., 0], disp[..., 0])
+    return jnp.mean(resid**2 * excitation_weights(*along))
 
 
 def physics_weight(step, warmup_steps: int, lam_max: float = 0.4):

@@ -26,7 +26,7 @@ import optax
 from jaxtyping import Array, Float
 
 from .. import checkpoint
-from .dataset import CHANNEL_GROUPS, MLP_GROUPS, PINN_GROUPS, WindowSet, channel_indices
+from .dataset import CHANNEL_GROUPS, MLP_GROUPS, PINN_GROUPS, WindowSet, channel_indices, pulse_frame
 from .models import TCNMLP, TCNPINN, WINDOW, Metrics, apply, data_loss, metrics, physics_loss, physics_weight
 
 _AXIS = channel_indices("axis")
@@ -39,7 +39,11 @@ class TrainConfig:
     ``kind``: ``"mlp"`` or ``"pinn"``; ``groups``: input channel groups (default: the model's, seed 003);
     ``lam_max``: the physics weight's final value (0 turns the physics loss off; it needs the PINN's
     motion channels only through the loss, so any model can use it); ``targets``: ``"true"`` or ``"ols"``;
-    ``warmup_epochs``: length of the cosine warm-up of lambda.
+    ``warmup_epochs``: length of the cosine warm-up of lambda; ``physics``: the TCN-PINN's form of eq. 8,
+    ``"axis"`` (default: seed 003's eq. 5 along the pulse axis, which misses the force of the hand's off-axis
+    motion) or ``"row"`` (the network also predicts the off-axis entries of each parameter's row and the force
+    is reconstructed from the 3-D motion, :func:`jaxskill.pinn.models.reconstructed_force`; what it did to the
+    estimates is in ``benchmarks/NOTES.md``). The TCN-MLP always uses the axis form.
     """
 
     kind: str = "pinn"
@@ -52,12 +56,15 @@ class TrainConfig:
     patience: int = 30
     warmup_epochs: int = 30
     seed: int = 0
+    physics: str = "axis"
 
     def __post_init__(self):
         if self.kind not in ("mlp", "pinn"):
             raise ValueError(f"kind must be 'mlp' or 'pinn', got {self.kind!r}.")
         if self.targets not in ("true", "ols"):
             raise ValueError(f"targets must be 'true' or 'ols', got {self.targets!r}.")
+        if self.physics not in ("row", "axis"):
+            raise ValueError(f"physics must be 'row' or 'axis', got {self.physics!r}.")
         if self.lam_max < 0:
             raise ValueError(f"lam_max must be >= 0, got {self.lam_max}.")
         for name in ("batch_size", "max_epochs", "patience"):
@@ -72,13 +79,19 @@ class TrainConfig:
         return MLP_GROUPS if self.kind == "mlp" else PINN_GROUPS
 
     @property
+    def coupling(self) -> bool:
+        """Whether the network has the off-axis outputs of the row-form physics loss."""
+        return self.kind == "pinn" and self.physics == "row"
+
+    @property
     def channels(self) -> tuple[int, ...]:
         return channel_indices(self.input_groups)
 
     def metadata(self) -> dict:
         """What a checkpoint of this run must match to be restored into it."""
         return {"architecture": "TCNMLP" if self.kind == "mlp" else "TCNPINN", "n_channels": len(self.channels),
-                "groups": list(self.input_groups), "window": WINDOW}
+                "groups": list(self.input_groups), "window": WINDOW,
+                **({"coupling": True} if self.coupling else {})}
 
 
 class Normalization(eqx.Module):
@@ -116,8 +129,10 @@ def normalization(train: WindowSet, channels, targets: str) -> Normalization:
 
 
 class Batch(eqx.Module):
-    """A batch of ``B`` windows: raw inputs ``x (B, 49, 37)``, targets ``y (B, 3)`` and the signals along the
-    pulse axis ``(B, 49)`` of the physics loss."""
+    """A batch of ``B`` windows: raw inputs ``x (B, 49, 37)``, targets ``y (B, 3)``, the signals along the
+    pulse axis ``(B, 49)`` of the physics loss and, for its row form, the acceleration, velocity and
+    displacement in the pulse's frame ``(B, 49, 3)`` (:func:`jaxskill.pinn.dataset.pulse_frame`; None when
+    the model has no coupling outputs)."""
 
     x: Float[Array, "B 49 37"]
     y: Float[Array, "B 3"]
@@ -125,18 +140,32 @@ class Batch(eqx.Module):
     vel: Float[Array, "B 49"]
     disp: Float[Array, "B 49"]
     force: Float[Array, "B 49"]
+    acc3: Float[Array, "B 49 3"] | None = None
+    vel3: Float[Array, "B 49 3"] | None = None
+    disp3: Float[Array, "B 49 3"] | None = None
 
 
-def batch_of(ws: WindowSet, idx, targets: str) -> Batch:
+def batch_of(ws: WindowSet, idx, targets: str, *, frame: bool = False) -> Batch:
+    """The windows ``idx`` of ``ws`` as a :class:`Batch` (float32), with the pulse-frame signals if ``frame``."""
     f = lambda a: jnp.asarray(np.asarray(a)[idx], jnp.float32)  # noqa: E731
-    return Batch(f(ws.x), f(ws.targets(targets)), f(ws.acc), f(ws.vel), f(ws.disp), f(ws.force))
+    kin3 = tuple(f(a) for a in pulse_frame(ws)) if frame else (None, None, None)
+    return Batch(f(ws.x), f(ws.targets(targets)), f(ws.acc), f(ws.vel), f(ws.disp), f(ws.force), *kin3)
 
 
 def objective(model, state, norm: Normalization, batch: Batch, key, lam, *, inference: bool):
-    """Eq. 6 on one batch: ``(total, (data, phys, new_state))``."""
-    pred, new_state = apply(model, state, norm(batch.x), key, inference=inference)
+    """Eq. 6 on one batch: ``(total, (data, phys, new_state))``. A TCN-PINN with coupling outputs gets the
+    row form of eq. 8 (its off-axis entries are predicted in units of the training median)."""
+    if getattr(model, "coupling", False):
+        if batch.acc3 is None:
+            raise ValueError("the model has coupling outputs: its batch needs the pulse-frame signals "
+                             "(batch_of(..., frame=True)).")
+        pred, coupling, new_state = model.batched_full(norm(batch.x), state, key=key, inference=inference)
+        l_phys = physics_loss(pred, batch.acc3, batch.vel3, batch.disp3, batch.force, norm.f_scale,
+                              coupling=coupling * norm.median[:, None])
+    else:
+        pred, new_state = apply(model, state, norm(batch.x), key, inference=inference)
+        l_phys = physics_loss(pred, batch.acc, batch.vel, batch.disp, batch.force, norm.f_scale)
     l_data = data_loss(pred, batch.y, norm.median)
-    l_phys = physics_loss(pred, batch.acc, batch.vel, batch.disp, batch.force, norm.f_scale)
     return l_data + lam * l_phys, (l_data, l_phys, new_state)
 
 
@@ -294,8 +323,8 @@ def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *
     train_step = make_train_step(optimizer, lam_max=config.lam_max,
                                  warmup_steps=config.warmup_epochs * steps_per_epoch)
     run_epoch = make_epoch(train_step)
-    train_data = batch_of(train, np.arange(len(train)), config.targets)  # on the device once
-    val_batch = batch_of(val, np.arange(len(val)), config.targets)
+    train_data = batch_of(train, np.arange(len(train)), config.targets, frame=config.coupling)  # on the device once
+    val_batch = batch_of(val, np.arange(len(val)), config.targets, frame=config.coupling)
     lam_full = jnp.asarray(config.lam_max, jnp.float32)
 
     history = {k: [] for k in _HISTORY}
@@ -374,7 +403,7 @@ def _fresh(config: TrainConfig, key):
     """A newly initialised ``(model, state)`` for ``config`` (the template a checkpoint is restored into)."""
     if config.kind == "mlp":
         return eqx.nn.make_with_state(TCNMLP)(key, n_channels=len(config.channels))
-    return TCNPINN(key, n_channels=len(config.channels)), None
+    return TCNPINN(key, n_channels=len(config.channels), coupling=config.coupling), None
 
 
 def config_from_metadata(meta: dict) -> TrainConfig:
