@@ -13,6 +13,9 @@ scene variations (object positions +-5 mm, bottle friction +-20 %, button spring
 Paper: condition 1 succeeds without obvious variance; condition 2 fails to push the objects;
 condition 3 succeeds but with a large force variance.
 
+Writes OUT/results.json, OUT/fig8_conditions.png and OUT/pushing.gif, condition 1's nominal reproduction
+(the unvaried scene) rendered by :mod:`jaxskill.render`.
+
     python experiments/hsmm_pushing.py [--quick] [--out DIR] [--seed N] [--batch B]
 """
 
@@ -101,7 +104,20 @@ def run(args):
     info = {"batch": b, "demos": args.demos, "reference_reachable": bool(reachable), "k_const": k_const,
             "learned_k_range": [float(jnp.min(k_s)), float(jnp.max(k_s))],
             "learned_peak_force_N": float(jnp.max(f_s))}
+    nominal = jax.jit(one)(k_s, 1.0, pushing.PushScene())
+    info["animation"] = animation(args.out / "pushing.gif", arm, nominal, path_s)
     return results, info, traces, (np.arange(path_s.shape[0]) * dt, np.asarray(f_s), np.asarray(path_s[:, 0]))
+
+
+def animation(path, arm, nominal, reference):
+    """Render condition 1's nominal reproduction to ``path``; what drew it goes into results.json."""
+    from jaxskill.sim import pushing
+
+    shown = pushing.animate(path, nominal, arm=arm, reference_uv=np.asarray(reference))
+    return {"file": path.name, "frames": int(shown.frames.frames.shape[0]), "fps": shown.frames.fps,
+            "backend": shown.frames.backend, "skipped": shown.frames.skipped,
+            "pushed": [bool(x) for x in np.asarray(nominal.pushed)],
+            "ik_max_error_mm": 1e3 * float(shown.ik_error.max())}
 
 
 def figure(t, traces, learned, path):
@@ -158,7 +174,8 @@ def main(argv=None):
     out = {"conditions": results, "info": info}
     atomic_write(args.out / "results.json", lambda tmp: Path(tmp).write_text(json.dumps(out, indent=2)))
     print(table(results, info))
-    print(f"\nwrote {args.out / 'results.json'} and fig8_conditions.png")
+    print(f"\nwrote {args.out / 'results.json'}, fig8_conditions.png and pushing.gif "
+          f"({info['animation']['frames']} frames, drawn by {info['animation']['backend']})")
     return out
 
 

@@ -5,6 +5,11 @@ B and K per axis by least squares on the first 200 ms of each cycle (eq. 7); the
 K = T_K S + K0 (eq. 8). Prints the paper's tables beside ours and the ground truth, writes
 OUT/results.json and OUT/emg_stiffness.png (the Figure 7 analog).
 
+Seed 003 Fig. 2 analog, OUT/stiffness_poses.png: the subject's endpoint stiffness ellipsoids at the six
+static poses of :data:`jaxskill.human.POSES_SRIVASTAVA2025` at low and high co-contraction
+(:data:`POSE_LEVELS`), then, per level, the per-axis K identified from one perturbation trial at each pose
+(an axis-aligned ellipsoid: the per-axis fit has no off-diagonal terms) against the true 3x3 K.
+
     python experiments/identification.py [--quick] [--seed N] [--out DIR]
 """
 
@@ -28,11 +33,12 @@ PAPER_TABLE1 = {  # seed 000 Table 1: activation -> K_x K_y K_z B_x B_y B_z
     0.5: [649.51, 662.91, 395.34, 58.27, 58.13, 47.55],
 }
 PAPER_TABLE2 = {"T_K": [1107.05, 1162.90, 767.15], "K0": [113.00, 126.04, 18.24]}
+POSE_LEVELS = (0.1, 0.6)  # low and high co-contraction of the pose study (seed 003 Fig. 2)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help="1 trial of 15 s per level (CI size)")
+    parser.add_argument("--quick", action="store_true", help="1 trial of 15 s per level, 12 s per pose (CI size)")
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed of the trials")
     parser.add_argument("--out", type=Path, default=Path("runs/identification"), help="output folder")
     args = parser.parse_args(argv)
@@ -57,6 +63,8 @@ def main(argv=None):
     bar.set_postfix_str("window-length study")
     ends = (0.1, 0.2, 0.4) if args.quick else (0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4)
     windows, window_err = _window_study(arm, args.seed, n_trials, duration, ends)
+    bar.set_postfix_str("pose study")
+    poses = _pose_study(arm, args.seed, 12.0 if args.quick else duration)
     bar.update(1)
     bar.set_postfix_str("plotting")
     levels = [0.1, 0.3, 0.5]
@@ -85,12 +93,24 @@ def main(argv=None):
               f"{'end [ms]':>9} {'K':>7} {'B':>7} {'M':>7}"]
     for wnd, err in zip(windows, window_err):
         lines.append(f"{wnd * 1000:9.0f} " + " ".join(f"{e:7.1%}" for e in err))
+    lines += ["", "Stiffness across the seed 003 poses (one trial each): per-axis K identified vs the diagonal of "
+                  "the true K (N/m); off-diag = largest |K_ij| / K_ii of the true K",
+              f"{'pose':>5} {'level':>6} " + " ".join(f"{h:>8}" for h in ("K_x", "K_y", "K_z", "true_x", "true_y",
+                                                                        "true_z", "off-diag"))]
+    for li, lv in enumerate(POSE_LEVELS):
+        for p in range(len(poses["centers"])):
+            kt = np.asarray(poses["true_K"][li][p])
+            off = np.max(np.abs(kt - np.diag(np.diag(kt))) / np.diag(kt)[:, None])
+            lines.append(f"{p:>5} {int(lv * 100):>5}% " + " ".join(f"{v:8.1f}" for v in poses["K"][li][p])
+                         + " " + " ".join(f"{v:8.1f}" for v in np.diag(kt)) + f" {off:8.2f}")
+    lines.append(f"median |relative error| of the per-axis K vs diag(true K): {poses['median_rel_error']:.1%}")
     text = "\n".join(lines)
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     _plot(out / "emg_stiffness.png", res, levels)
     _plot_windows(out / "window_length.png", windows, window_err)
+    _plot_poses(out / "stiffness_poses.png", arm, poses)
     results = {
         "levels": levels, "S": S.tolist(), "K": K.tolist(), "B": B.tolist(),
         "true_K": res.true_K.tolist(), "true_B": res.true_B.tolist(),
@@ -101,13 +121,15 @@ def main(argv=None):
         "M": res.M.mean(axis=1).tolist(), "true_M": res.true_M.tolist(),
         "accepted_windows": res.count.tolist(), "seconds": time.perf_counter() - t0,
         "window_end_s": list(windows), "window_median_abs_rel_error_KBM": window_err,
+        "poses": poses,
         "quick": args.quick, "seed": args.seed,
     }
     atomic_write(out / "results.json", lambda tmp: Path(tmp).write_text(json.dumps(results, indent=2)))
     bar.update(1)
     bar.close()
     print(text)
-    print(f"\nwrote {out / 'results.json'}, {out / 'emg_stiffness.png'} and {out / 'window_length.png'}")
+    print(f"\nwrote {out / 'results.json'}, {out / 'emg_stiffness.png'}, {out / 'window_length.png'} and "
+          f"{out / 'stiffness_poses.png'}")
     return results
 
 
@@ -141,6 +163,71 @@ def _window_study(arm, seed, n_trials, duration, ends, level=0.3):
         est = [np.nanmean(np.asarray(getattr(fit, p)), axis=0) for p in "KBM"]
         errors.append([float(np.median(np.abs(e / t - 1))) for e, t in zip(est, truth)])
     return ends, errors
+
+
+def _pose_study(arm, seed, duration, levels=POSE_LEVELS):
+    """One sin^2 perturbation trial at each pose of :data:`jaxskill.human.POSES_SRIVASTAVA2025` and each
+    co-contraction level: the per-axis K (eq. 6 fit, NaN where no window of an axis passed QC), the true
+    3x3 endpoint K and the grip points (m), as nested lists ``[level][pose]``."""
+    from jaxskill import human, identify, perturb
+
+    poses = jax.numpy.asarray(human.POSES_SRIVASTAVA2025)
+    lv = jax.numpy.asarray(levels, poses.dtype)
+    keys = jax.random.split(jax.random.PRNGKey(seed + 2000), len(levels) * poses.shape[0])
+    keys = keys.reshape(len(levels), poses.shape[0], -1)
+
+    def trial(k, q, level):
+        k_s, k_t = jax.random.split(k)
+        rec = human.simulate_perturbation_trial(k_t, arm, q, level, perturb.sin2_schedule(k_s, duration))
+        return identify.identify(rec, discard=5.0).K, rec.truth_K
+
+    run = jax.jit(jax.vmap(lambda ks, c: jax.vmap(lambda k, q: trial(k, q, c))(ks, poses)))
+    K, true_K = (np.asarray(a) for a in run(keys, lv))
+    centers = np.asarray(jax.vmap(lambda q: human.forward_kinematics(arm, q))(poses))
+    diag = np.diagonal(true_K, axis1=-2, axis2=-1)
+    err = np.abs(K / diag - 1)
+    return {"levels": list(levels), "poses": np.asarray(poses).tolist(), "centers": centers.tolist(),
+            "K": K.tolist(), "true_K": true_K.tolist(),
+            "median_rel_error": float(np.median(err[np.isfinite(err)])) if np.isfinite(err).any() else float("nan")}
+
+
+def _plot_poses(path, arm, poses):
+    """Seed 003 Fig. 2 analog: one row of the true ellipsoids at both levels (:func:`jaxskill.plot.pose_ellipsoids`)
+    and one row per level of the identified (per-axis, diagonal) vs true K, all at one scale, in one PNG."""
+    from PIL import Image
+
+    from jaxskill import plot
+    from jaxskill.io import atomic_write
+
+    plt = plot.pyplot()
+    centers = np.asarray(poses["centers"])
+    K, true_K = np.asarray(poses["K"]), np.asarray(poses["true_K"])
+    levels = poses["levels"]
+    truth = {f"co-contraction {lv:.0%}": (true_K[i], centers) for i, lv in enumerate(levels)}
+    scale = plot._auto_scale(truth)  # the scale pose_ellipsoids picks for these groups: shared by every row
+    figs = [plot.pose_ellipsoids(arm, np.asarray(poses["poses"]), levels)]
+    for i, lv in enumerate(levels):
+        # a pose whose per-axis fit failed QC on some axis (NaN) has no identified ellipsoid
+        ok = np.all(np.isfinite(K[i]) & (K[i] > 0), axis=-1)
+        groups = {"true K (3x3)": (true_K[i], centers)}
+        if ok.any():
+            groups = {"identified (per-axis)": (np.stack([np.diag(k) for k in K[i][ok]]), centers[ok]), **groups}
+        missing = "" if ok.all() else f"; no identified K at pose(s) {np.flatnonzero(~ok).tolist()}"
+        figs.append(plot.stiffness_ellipsoids(groups, scale=scale, projections=("xy", "xz"),
+                                              colors=["tab:orange", "0.45"][-len(groups):],
+                                              title=f"co-contraction {lv:.0%}: identified vs true K{missing}"))
+    images = []
+    for fig in figs:
+        fig.set_dpi(100)
+        fig.canvas.draw()
+        images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()))
+        plt.close(fig)
+    sheet = Image.new("RGB", (max(im.width for im in images), sum(im.height for im in images)), "white")
+    y = 0
+    for im in images:
+        sheet.paste(im, (0, y))
+        y += im.height
+    atomic_write(path, lambda tmp: sheet.save(tmp, format="PNG"))
 
 
 def _plot_windows(path, ends, errors):

@@ -13,7 +13,8 @@ Modules: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskil
 :mod:`jaxskill.control` (admittance, joint and Cartesian impedance, IK), :mod:`jaxskill.sim` (the arm and
 the tasks in MuJoCo MJX; imported on demand), :mod:`jaxskill.tune` (stiffness profiles and admittance
 gains tuned by gradient through MJX rollouts; imported on demand, as it needs :mod:`jaxskill.sim`),
-:mod:`jaxskill.pinn` (TCN-MLP / TCN-PINN estimators).
+:mod:`jaxskill.pinn` (TCN-MLP / TCN-PINN estimators), :mod:`jaxskill.render` (rollout animations: MuJoCo's
+renderer on EGL / OSMesa, a matplotlib fallback), :mod:`jaxskill.report` (a self-contained HTML page of a run).
 """
 
 from . import align as align
@@ -26,6 +27,9 @@ from . import human as human
 from . import identify as identify
 from . import io as io
 from . import perturb as perturb
+from . import render as render
+from . import report as report
+from . import scale as scale
 from . import segment as segment
 from . import signals as signals
 from . import skills as skills

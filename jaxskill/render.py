@@ -15,7 +15,8 @@ frames and why the others were passed over. Pass ``backend=`` to force one (an e
 
 The task rollouts return the tool path, not joint angles (``BandRollout.pos``, ``LiftRollout.pos``,
 ``PushRollout.uv``); :func:`tool_path_qpos` turns a tool path back into joint angles by damped
-least-squares IK on the host model, holding the home orientation as the task controllers do.
+least-squares IK on the host model, holding the home orientation as the task controllers do, and
+:func:`animate_tool_path` does that for the frames of a rollout and writes the animation.
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["BACKENDS", "GL_BACKENDS", "ENV_VAR", "Camera", "Frames", "frame_indices", "tool_path_qpos",
-           "probe_backend", "backend_order", "render_frames", "write_animation", "animate", "ffmpeg_path"]
+           "probe_backend", "backend_order", "render_frames", "write_animation", "animate", "ffmpeg_path",
+           "PathAnimation", "animate_tool_path"]
 
 GL_BACKENDS = ("egl", "osmesa")
 BACKENDS = GL_BACKENDS + ("matplotlib",)
@@ -592,3 +594,59 @@ def animate(path, model, qpos, dt: float, **kwargs) -> Frames:
     frames = render_frames(model, qpos, dt, **kwargs)
     write_animation(path, frames)
     return frames
+
+
+class PathAnimation(NamedTuple):
+    """What :func:`animate_tool_path` drew: the :class:`Frames`, the joint angles ``qpos (N, nq)`` of
+    each frame, the tool-path samples ``index (N,)`` they show and the IK residual ``ik_error (N,)``
+    (m and rad together)."""
+
+    frames: Frames
+    qpos: np.ndarray
+    index: np.ndarray
+    ik_error: np.ndarray
+
+
+def animate_tool_path(path, model, pos, dt: float, *, extra=None, fps: float = 15.0, max_frames: int | None = 60,
+                      site: str = "ee", n_arm: int | None = None, timestamp: bool = True, **kwargs) -> PathAnimation:
+    """Animate a task rollout from its tool path: pick the frames (:func:`frame_indices`), solve their
+    joint angles (:func:`tool_path_qpos`), draw them (:func:`render_frames`) and write ``path``
+    (``.gif`` / ``.mp4``; ``None``: draw only).
+
+    Args:
+        path: the animation file, or None.
+        model: the scene (a :class:`jaxskill.sim.engine.Arm` or ``mujoco.MjModel``) to draw.
+        pos: ``(T, 3)`` tool path (m), one sample every ``dt`` s.
+        dt: sample period of ``pos`` (s).
+        extra: ``(T, nq - n_arm)`` (or ``(T,)`` for one) positions of the scene's other joints over the
+            rollout (the pushed bottle's slide), sampled with the frames.
+        fps, max_frames: frames per second of simulated time, at most ``max_frames`` (spread evenly).
+        site, n_arm: passed to :func:`tool_path_qpos`.
+        timestamp: write the simulated time of each frame on it.
+        **kwargs: :func:`render_frames` options (``backend``, ``width``, ``height``, ``camera``,
+            ``target``, ``trace_site``).
+
+    Returns:
+        :class:`PathAnimation`.
+    """
+    pos = np.asarray(pos, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 1:
+        raise ValueError(f"pos must have shape (T, 3) with T >= 1, got {pos.shape}.")
+    n = pos.shape[0]
+    if extra is not None:
+        extra = np.asarray(extra, dtype=float)
+        if extra.shape[0] != n:
+            raise ValueError(f"extra must have {n} samples (one per sample of pos), got shape {extra.shape}.")
+        extra = extra.reshape(n, -1)
+    idx = frame_indices(n, dt, fps, max_frames)
+    qpos, ik_err = tool_path_qpos(model, pos[idx], site=site, n_arm=n_arm,
+                                  extra=None if extra is None else extra[idx])
+    # the chosen samples are ~evenly spaced: render them as one frame each, then label the true times
+    step = (idx[-1] - idx[0]) * dt / max(len(idx) - 1, 1) if len(idx) > 1 else dt
+    shown = render_frames(model, qpos, step, fps=1.0 / step, max_frames=None, timestamp=False, **kwargs)
+    times = idx * dt
+    frames = _stamp(shown.frames, times) if timestamp else shown.frames
+    shown = shown._replace(frames=frames, times=times)
+    if path is not None:
+        write_animation(path, shown)
+    return PathAnimation(shown, qpos, idx, ik_err)

@@ -1,5 +1,7 @@
 """Rollout animations: frame selection, joint angles from a tool path, every available backend, files."""
 
+from typing import NamedTuple
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -131,3 +133,127 @@ def test_mp4(tmp_path):
     frames = np.stack([np.full((48, 64, 3), 10 * i, np.uint8) for i in range(10)])
     out = render.write_animation(tmp_path / "a.mp4", frames, fps=10)
     assert out.stat().st_size > 100 and out.read_bytes()[4:8] == b"ftyp"
+
+
+# --------------------------------------------------------------------------- the pushing and lifting tasks
+
+
+class _Push(NamedTuple):
+    """The fields of a PushRollout that pushing.animate draws."""
+
+    uv: np.ndarray
+    bottle: np.ndarray
+
+
+def _scripted_push(dt=0.002, duration=3.0):
+    """A push-push tip path (press the button 25 mm, move over, push the bottle 60 mm) and the bottle's
+    slide: what a successful rollout looks like, without running MJX."""
+    from jaxskill.sim import pushing
+
+    t = np.arange(int(round(duration / dt)) + 1) * dt
+    knots = np.array([0.0, 0.6, 1.0, 1.4, 1.9, 2.6, 3.0]) * duration / 3.0
+    u = np.interp(t, knots, [0.10, 0.225, 0.10, 0.10, 0.30, 0.41, 0.41])
+    v = np.interp(t, knots, [0.0, 0.0, 0.0, 0.15, 0.15, 0.15, 0.15])
+    bottle = np.maximum(u - pushing.PushScene().bottle_contact.item(), 0.0)
+    return _Push(np.stack([u, v], axis=1), bottle)
+
+
+def _check_follows(scene, anim, tool_pos, extra_qpos):
+    """Independent check by MuJoCo's forward kinematics: each frame's tool on the path, the other joints
+    (bottle) at the rollout's values, and frames that change."""
+    import mujoco
+
+    m = scene.native
+    d = mujoco.MjData(m)
+    assert anim.qpos.shape == (len(anim.index), m.nq) and anim.ik_error.max() < 1e-4
+    for q, i in zip(anim.qpos, anim.index):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        np.testing.assert_allclose(d.site_xpos[scene.ee_site], tool_pos[i], atol=1e-4)
+    np.testing.assert_allclose(anim.qpos[:, scene.n_arm:], extra_qpos[anim.index].reshape(len(anim.index), -1),
+                               atol=1e-12)
+    f = anim.frames.frames.astype(int)
+    assert np.abs(f[0] - f[-1]).mean() > 1.0
+    assert np.mean([np.abs(a - b).mean() > 0.05 for a, b in zip(f[:-1], f[1:])]) > 0.8  # the arm keeps moving
+    return d
+
+
+def test_pushing_animation_follows_the_tool_path(tmp_path):
+    import mujoco
+
+    from jaxskill.sim import pushing
+
+    run = _scripted_push()
+    scene = pushing.build()
+    anim = pushing.animate(tmp_path / "pushing.gif", run, arm=scene, reference_uv=run.uv, max_frames=10, width=128,
+                           height=96, backend="matplotlib")
+    assert len(anim.index) == 10 and anim.index[-1] == len(run.uv) - 1
+    np.testing.assert_allclose(anim.frames.times, anim.index * 0.002)
+    d = _check_follows(scene, anim, np.asarray(pushing.to_world(run.uv)), run.bottle)
+    # the drawn bottle moved along the push by the rollout's travel
+    bid = mujoco.mj_name2id(scene.native, mujoco.mjtObj.mjOBJ_BODY, "bottle")
+    start = scene.native.body_pos[bid]
+    np.testing.assert_allclose(d.xpos[bid] - start, run.bottle[-1] * pushing.PUSH, atol=1e-9)
+    assert run.bottle[-1] > 0.05
+    assert _decode(tmp_path / "pushing.gif").shape == (10, 96, 128, 3)
+    with pytest.raises(ValueError, match="one reproduction"):
+        pushing.animate(None, _Push(run.uv[None], run.bottle[None]), arm=scene)
+
+
+def test_lifting_animation_carries_the_bottle(tmp_path):
+    import mujoco
+
+    from jaxskill.sim import lifting
+
+    g = lifting.LiftGeometry()
+    path = np.asarray(lifting.reference_path(g))
+    anim = lifting.animate(tmp_path / "lifting.gif", path, geometry=g, target=path, max_frames=8, width=128,
+                           height=96, backend="matplotlib")
+    scene = lifting.render_scene(g)
+    assert scene.native.nq == scene.n_arm + 3
+    d = _check_follows(scene, anim, path, path)
+    # the drawn bottle's bottom is where the rollout puts it: hang below the tool
+    m = scene.native
+    bottle = [i for i in range(m.ngeom) if m.geom_bodyid[i] == mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "bottle")
+              and int(m.geom_type[i]) == int(mujoco.mjtGeom.mjGEOM_CYLINDER)][0]
+    for q, i in zip(anim.qpos, anim.index):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        np.testing.assert_allclose(d.geom_xpos[bottle][2] - m.geom_size[bottle, 1], path[i, 2] - g.hang, atol=1e-6)
+    assert _decode(tmp_path / "lifting.gif").shape == (8, 96, 128, 3)
+    with pytest.raises(ValueError, match=r"pos must have shape \(T, 3\)"):
+        lifting.animate(None, path[:, :2])
+
+
+@pytest.mark.slow
+def test_task_animations_follow_mjx_rollouts(tmp_path):
+    """The fast tests above with real MJX rollouts (~1-2 min on 2 CPU cores)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxskill import signals
+    from jaxskill.demos import pushing_demonstrations
+    from jaxskill.sim import engine, lifting, pushing
+
+    g = lifting.LiftGeometry()
+    arm = lifting.build()
+    path = lifting.reference_path(g)
+    q_ref, _ = jax.jit(lambda p: engine.ik_path(arm, p))(path)
+    lift = jax.jit(lambda k: lifting.rollout(arm, arm.model, path, k, lifting.PAYLOADS["full"], geometry=g,
+                                             q_ref=q_ref))(jnp.asarray(400.0))
+    pos = np.asarray(lift.pos)
+    anim = lifting.animate(tmp_path / "lifting.gif", pos, geometry=g, target=np.asarray(path))
+    assert anim.frames.frames.shape == (60, 240, 320, 3)
+    _check_follows(lifting.render_scene(g), anim, pos, pos)
+
+    dm = pushing_demonstrations(jax.random.PRNGKey(0), 1)
+    n = int(dm.mask[0].sum())
+    up = lambda x: signals.resample(x, 100.0, 500.0, axis=0)  # noqa: E731
+    uv, k, f = up(dm.position[0, :n]), up(dm.stiffness[0, :n])[:, 0], up(dm.force[0, :n])[:, 0]
+    scene = pushing.build()
+    q_ref, _ = jax.jit(lambda p: engine.ik_path(scene, pushing.to_world(p)))(uv)
+    push = jax.jit(lambda kk, ff: pushing.rollout(scene, scene.model, uv, kk, ff, q_ref=q_ref))(k, f)
+    assert bool(jnp.all(push.pushed))
+    anim = pushing.animate(tmp_path / "pushing.gif", push, arm=scene, reference_uv=uv)
+    assert 40 <= anim.frames.frames.shape[0] <= 60
+    _check_follows(scene, anim, np.asarray(pushing.to_world(push.uv)), np.asarray(push.bottle))

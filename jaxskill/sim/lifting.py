@@ -11,6 +11,10 @@ bottle). The path rises over an obstacle of height ``obstacle_top`` between ``ob
 above the obstacle over the samples above it) **and** the tool arrives within ``goal_tolerance`` of
 the goal. The controller is :func:`jaxskill.control.joint_impedance_torque` (seed 001 eq. 14-19) with
 ``q*`` from :func:`jaxskill.sim.engine.ik_path`.
+
+:func:`animate` draws a rollout (:mod:`jaxskill.render`) in :func:`render_scene`, the arm with the
+obstacle, the table and the bottle hanging ``hang`` m under the tool drawn in: the bottle is only a force
+in the rollout, so in the picture it rides on three slide joints set from the tool path.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from mujoco import mjx
 from .. import control
 from .._checks import as_float_array, check_finite
 from ..demos import waypoint_path
-from . import engine
+from . import arms, engine
 
 BOTTLE_MASS = 0.05  # kg, empty 0.5 L bottle
 WATER = 0.5  # kg, a full bottle's water
@@ -124,3 +128,61 @@ def rollout(arm: engine.Arm, model: mjx.Model, path, stiffness, payload, *, geom
     margins = jnp.stack([clearance, geometry.goal_tolerance - arrival])
     return LiftRollout(pos=obs.pos, bottom=bottom, k=k_z, clearance=clearance, arrival=arrival, margins=margins,
                        success=jnp.all(margins > 0))
+
+
+# The drawn bottle: a 0.5 L bottle's radius, its body shortened to fit under the tool with its string.
+_BOTTLE_RADIUS = 0.032
+_BOTTLE_HALF_HEIGHT = 0.035
+# A view from the side of the path plane, a little from above and from the obstacle's side.
+CAMERA = dict(azimuth=105.0, elevation=-18.0, distance=1.05)
+
+
+def render_scene(geometry: LiftGeometry = LiftGeometry(), arm: str = "ur5") -> engine.Arm:
+    """The arm of :func:`build` with the task drawn in, for pictures only: the obstacle, the table under
+    the start and the goal (its top at the bottle bottom's start height), a goal marker and the bottle,
+    a body on three slide joints (x, y, z: its position is the tool's) hanging ``hang`` m below the tool.
+    Every added geom is visual (no contacts); the arm's joints come first, as in :func:`build`."""
+    g = geometry
+    top = g.start[1] - g.hang  # the bottle's bottom at the start
+    ox, oz = 0.5 * (g.obstacle_x0 + g.obstacle_x1), 0.5 * (g.obstacle_top + top)
+    x_lo, x_hi = min(g.start[0], g.goal[0]) - 0.08, max(g.start[0], g.goal[0]) + 0.08
+    h = _BOTTLE_HALF_HEIGHT
+    world = f"""
+    <geom name="lift_table" type="box" contype="0" conaffinity="0" pos="{0.5 * (x_lo + x_hi)} {g.y} {top - 0.006}"
+          size="{0.5 * (x_hi - x_lo)} 0.12 0.006" rgba="0.7 0.6 0.5 1"/>
+    <geom name="obstacle" type="box" contype="0" conaffinity="0" pos="{ox} {g.y} {oz}"
+          size="{0.5 * (g.obstacle_x1 - g.obstacle_x0)} 0.09 {0.5 * (g.obstacle_top - top)}" rgba="0.75 0.2 0.15 1"/>
+    <geom name="goal" type="cylinder" contype="0" conaffinity="0" pos="{g.goal[0]} {g.y} {top + 0.001}"
+          size="0.045 0.001" rgba="0.1 0.65 0.25 1"/>
+    <body name="bottle">
+      <joint name="bottle_x" type="slide" axis="1 0 0"/>
+      <joint name="bottle_y" type="slide" axis="0 1 0"/>
+      <joint name="bottle_z" type="slide" axis="0 0 1"/>
+      <geom type="capsule" contype="0" conaffinity="0" fromto="0 0 0 0 0 {-(g.hang - 2 * h)}" size="0.003"
+            mass="0.001" rgba="0.2 0.2 0.2 1"/>
+      <geom type="cylinder" contype="0" conaffinity="0" pos="0 0 {-(g.hang - h)}" size="{_BOTTLE_RADIUS} {h}"
+            mass="0.05" rgba="0.2 0.45 0.95 0.85"/>
+    </body>"""
+    return engine.load(arms.scene_xml(arm, world=world), n_arm=len(arms.ARMS[arm].d))
+
+
+def animate(path, pos, *, geometry: LiftGeometry = LiftGeometry(), dt: float = 0.002, arm: str = "ur5",
+            target=None, fps: float = 15.0, max_frames: int = 60, width: int = 320, height: int = 240,
+            backend: str = "auto", camera=None):
+    """Write an animation (``.gif`` / ``.mp4``; ``None``: draw only) of a lift from its tool path
+    ``pos (T, 3)`` (m, e.g. ``LiftRollout.pos``, one sample every ``dt`` s) in :func:`render_scene`, the
+    bottle hanging under the tool; ``target``: the planned path ``(T', 3)``, drawn as a dark line.
+    ``camera``: a :class:`jaxskill.render.Camera` (default :data:`CAMERA`, looking at the path).
+    Returns the :class:`jaxskill.render.PathAnimation` (frames, joint angles, IK residual)."""
+    from .. import render
+
+    pos = np.asarray(pos, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"pos must have shape (T, 3), got {pos.shape}.")
+    scene = render_scene(geometry, arm)
+    if camera is None:
+        g = geometry
+        lookat = (0.5 * (g.start[0] + g.goal[0]), g.y, g.obstacle_top)
+        camera = render.Camera(lookat=lookat, **CAMERA)
+    return render.animate_tool_path(path, scene, pos, dt, extra=pos, fps=fps, max_frames=max_frames, width=width,
+                                    height=height, backend=backend, camera=camera, target=target)

@@ -16,6 +16,9 @@ The controller is eq. 14: ``tau = K_j (q* - q) + D (qdot* - qdot) + J^T F* + tau
 and ``q*`` from inverse kinematics of the reference path; ``tau_dyn`` is MJX's gravity and Coriolis
 bias. Conditions (Table 1): 1 learned stiffness and force; 2 learned stiffness, no force term;
 3 force term with a constant stiffness along the push.
+
+:func:`animate` draws one reproduction (:mod:`jaxskill.render`): joint angles from the tip path by IK,
+the bottle on its slide where the rollout left it.
 """
 
 from __future__ import annotations
@@ -184,3 +187,40 @@ def rollout(arm: engine.Arm, model: mjx.Model, path_uv, stiffness, force, *, sce
     margins = jnp.stack([soft_max(depth) - 0.8 * BUTTON_DEPTH, soft_max(bottle) - 0.8 * BOTTLE_TRAVEL])
     return PushRollout(uv=uv, force=f, bottle=bottle, depth=depth, k=stiffness, f_ff=force * ff_on,
                        margins=margins, pushed=margins > 0)
+
+
+# A view over the table from the arm's side, looking at the button and the bottle.
+CAMERA = dict(azimuth=75.0, elevation=-35.0, distance=1.15, lookat=(-0.40, -0.08, 0.08))
+
+
+def animate(path, rollout: PushRollout, *, arm: engine.Arm | None = None, reference_uv=None, fps: float = 15.0,
+            max_frames: int = 60, width: int = 320, height: int = 240, backend: str = "auto", camera=None):
+    """Write an animation (``.gif`` / ``.mp4``; ``None``: draw only) of one unbatched reproduction: the
+    tip on ``rollout.uv`` (at the table height of :data:`ORIGIN`), the bottle slid by ``rollout.bottle``.
+
+    Args:
+        path: the file, or None.
+        rollout: one :class:`PushRollout` (``uv (T, 2)``), sampled at the model's time step.
+        arm: the scene of :func:`build` (built when None).
+        reference_uv: the reference tip path ``(T', 2)``, drawn as a dark line.
+        fps, max_frames, width, height, backend: see :func:`jaxskill.render.animate_tool_path`.
+        camera: a :class:`jaxskill.render.Camera` (default :data:`CAMERA`).
+
+    Returns:
+        :class:`jaxskill.render.PathAnimation` (frames, joint angles, IK residual).
+    """
+    from .. import render
+
+    uv, bottle = np.asarray(rollout.uv, dtype=float), np.asarray(rollout.bottle, dtype=float)
+    if uv.ndim != 2 or uv.shape[1] != 2 or bottle.shape != uv.shape[:1]:
+        raise ValueError(f"rollout must be one reproduction (uv (T, 2), bottle (T,)), got uv {uv.shape} and bottle "
+                         f"{bottle.shape}; index a batched rollout first.")
+    arm = build() if arm is None else arm
+    if arm.native.nq != arm.n_arm + 1:
+        raise ValueError(f"arm must be the pushing scene of build() (arm joints + the bottle slide), got nq = "
+                         f"{arm.native.nq} with n_arm = {arm.n_arm}.")
+    target = None if reference_uv is None else np.asarray(to_world(np.asarray(reference_uv, dtype=float)))
+    camera = render.Camera(**CAMERA) if camera is None else camera
+    return render.animate_tool_path(path, arm, np.asarray(to_world(uv)), float(arm.native.opt.timestep),
+                                    extra=bottle, fps=fps, max_frames=max_frames, width=width, height=height,
+                                    backend=backend, camera=camera, target=target)
