@@ -12,13 +12,9 @@ def _rows(path):
         return list(csv.DictReader(fh))
 
 
-def test_simulate_then_identify(tmp_path, capsys):
-    rec_path = tmp_path / "trial.npz"
-    assert cli.main(["simulate", str(rec_path), "--duration", "12", "--cocontraction", "0.3"]) == 0
-    assert cli.main(["identify", str(rec_path), "--discard", "2"]) == 0
-    out = capsys.readouterr().out
-    assert "true K" in out
-    mem_dir = tmp_path / "trial.identify"
+def _check_identify_tables(mem_dir, rec_path):
+    """The per-window and per-axis tables of `identify` on a simulated recording: positive K near the truth,
+    the truth columns, and the per-axis K the mean of the accepted windows."""
     table = (mem_dir / "windows.csv").read_text().splitlines()
     assert table[0].startswith("window,onset [s],axis")
     rec = io.load(rec_path)
@@ -29,12 +25,22 @@ def test_simulate_then_identify(tmp_path, capsys):
     assert [r["axis"] for r in axes] == ["X", "Y", "Z"]
     truth = np.asarray(rec.truth_K).diagonal()
     np.testing.assert_allclose([float(r["true K [N/m]"]) for r in axes], truth, rtol=1e-6)
-    # the per-axis table is the mean of the accepted windows of the per-window table
     win = _rows(mem_dir / "windows.csv")
     for r in axes:
         ks = [float(w["K [N/m]"]) for w in win if w["axis"] == r["axis"] and w["accepted"] == "True"]
         assert int(r["n accepted"]) == len(ks)
         assert float(r["K [N/m]"]) == pytest.approx(np.mean(ks), rel=1e-5)
+    return axes
+
+
+def test_simulate_then_identify(tmp_path, capsys):
+    rec_path = tmp_path / "trial.npz"
+    assert cli.main(["simulate", str(rec_path), "--duration", "12", "--cocontraction", "0.3"]) == 0
+    assert cli.main(["identify", str(rec_path), "--discard", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "true K" in out
+    mem_dir = tmp_path / "trial.identify"
+    _check_identify_tables(mem_dir, rec_path)
     for f in ("k_windows.png", "fits.png"):
         assert (mem_dir / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not (mem_dir / "import.json").exists()
@@ -52,22 +58,7 @@ def test_simulate_bag_then_identify_and_fit_dmp(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "true K" in out
     mem_dir = tmp_path / "trial.identify"
-    table = (mem_dir / "windows.csv").read_text().splitlines()
-    assert table[0].startswith("window,onset [s],axis")
-    rec = io.load(rec_path)
-    k = np.array([float(r.split(",")[6]) for r in table[1:] if r.endswith("True")])
-    assert np.all(k > 0) and len(k) >= 6
-    assert np.median(k) < 1.5 * float(np.asarray(rec.truth_K).diagonal().max())
-    axes = _rows(mem_dir / "axes.csv")
-    assert [r["axis"] for r in axes] == ["X", "Y", "Z"]
-    truth = np.asarray(rec.truth_K).diagonal()
-    np.testing.assert_allclose([float(r["true K [N/m]"]) for r in axes], truth, rtol=1e-6)
-    # the per-axis table is the mean of the accepted windows of the per-window table
-    win = _rows(mem_dir / "windows.csv")
-    for r in axes:
-        ks = [float(w["K [N/m]"]) for w in win if w["axis"] == r["axis"] and w["accepted"] == "True"]
-        assert int(r["n accepted"]) == len(ks)
-        assert float(r["K [N/m]"]) == pytest.approx(np.mean(ks), rel=1e-5)
+    axes = _check_identify_tables(mem_dir, rec_path)
     for f in ("k_windows.png", "fits.png"):
         assert (mem_dir / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not (mem_dir / "import.json").exists()
