@@ -11,26 +11,40 @@ characteristics, only differing in reaching to different objectives" (three dist
 of the stiffness, so the operator is already stiffer where the approach ends and the lift begins.
 
 The generator follows that account. Five phases (:data:`PHASES`) map onto three primitives
-(:data:`PRIMITIVES`, :data:`PHASE_PRIMITIVE` = ``(0, 1, 0, 2, 2)``):
+(:data:`PRIMITIVES`, :data:`PHASE_PRIMITIVE` = ``(0, 1, 0, 2, 2)``). Each primitive is a linear dynamical
+system of its own, so that the seed's model, a VAR(1) per feature on the seed's preprocessing (20 Hz,
+first differences normalized per channel), tells them apart, and the two transports share one:
 
 * **transport** (reach the bottle, approach the obstacle): a horizontal sweep around the base, joints
-  ``j1`` and ``j3`` along one fixed joint-space direction, minimum-jerk from rest to rest, at low stiffness;
-  the two phases differ only in their amplitude and in where they go (the seed's "differing in reaching
-  to different objectives"). During the last part of the approach the operator stiffens in anticipation
-  of the lift (the seed: the repeated subskill occurs "with different stiffness").
-* **grasp** (pick the handle): the hand drops onto the handle (``j2`` with ``j6`` compensating) while the
-  wrist turns (``j5``, ``j7``); a slight grip co-contraction.
-* **lift and place** (lift over the obstacle, place at the goal): one continuous motion without a stop,
-  the sweep continuing (``j1``, ``j3``) while ``j2``/``j4``/``j6`` raise the bottle ~0.3 m over the
-  obstacle and lower it onto the goal; the apex is the phase boundary. The stiffness rises further to
-  its peak over the obstacle and is released while placing. As in the seed, lift and place are one
+  ``j1`` and ``j3`` along one fixed joint-space direction at one cruise speed (a trapezoidal velocity
+  profile: ``x_t = x_{t-1} + v``, translation-invariant, so the two transports are one system that
+  only starts and ends elsewhere, the seed's "differing in reaching to different objectives"); the
+  indicator is held (at the base while reaching, at the holding level while carrying the bottle).
+* **grasp** (pick the handle): the hand settles onto the handle, every offset from the grasp posture
+  decaying at ``_SETTLE`` per second while the wrist circles in the (``j5``, ``j7``) plane at ``_TURN``
+  rad/s (a decaying spiral, ``x_t - c = rho R (x_{t-1} - c)``); the indicator steps up to the holding
+  level with first-order activation dynamics (the co-contraction that holds the payload: the load's
+  one effect). Both run in real time (a longer
+  pick ends in a longer still hold), and the wrist and the indicator are the noisiest here.
+* **lift and place** (lift over the obstacle, place at the goal): half an ellipse at constant angular
+  rate in the plane of the carry (``j1``, ``j3``) and the raise (``j2``/``j4``/``j6``, ~0.3 m over the
+  obstacle): a rotation, ``x_t - c = M (x_{t-1} - c)`` with complex eigenvalues; the apex is the phase
+  boundary. The indicator is the level held at the lift's start plus a load-independent affine function
+  of the arc's state (up by ``_RISE`` over the obstacle, down by ``_RELEASE`` at the goal), so the lift
+  is one linear system for every load: its peak follows from its start (seed 002 Fig. 7(a) generalizes
+  exactly that start, the approach's goal). A load-dependent rise instead (the first version) made the
+  sampler give a one-third-bottle lift a feature of its own: from the same state, one VAR(1) cannot rise
+  to two peaks. As in the seed, lift and place are one
   sequence, so the demonstrations hold four segments of three distinct primitives.
 
-The primitives differ in which joints move, in their velocity profiles and in the stiffness channel, so
-a VAR(1) per primitive on the seed's preprocessing (first differences normalized per channel, 20 Hz)
-tells them apart. The stiffness indicator is dimensionless (0 relaxed, 1 fully co-contracted); its lift
-level grows with the payload (:func:`lift_stiffness`, one third < half < full), while the reach and pick
-are load-independent, as in seed 002's Fig. 7 ("keeping low in the first and the second steps").
+Motions start and stop with short ramps, and every primitive adds colored (first-order, correlation
+time ``_NOISE_TAU``) motor noise with its own spread over the joints and the indicator
+(``_JOINT_GAIN``, ``_STIFF_GAIN``). The stiffness indicator is dimensionless (0 relaxed, 1 fully
+co-contracted); its lift peak grows with the payload (:func:`lift_stiffness`, one third < half < full)
+through the holding level (third 0.24, half 0.34, full 0.64), while the reach is load-independent and
+the pick stays below the holding level, as in seed 002's Fig. 7 ("keeping low in the first and the
+second steps"). ``benchmarks/NOTES.md`` records the collapsed score ``log p(y, z, F)`` of the
+true labeling against alternatives.
 
 **Time warps.** Every demonstration is the canonical task (nominal phase durations
 :data:`NOMINAL_DURATIONS`) played through a smooth monotone time map: a monotone cubic (Fritsch-Butland
@@ -38,14 +52,15 @@ PCHIP) through the phase boundaries and a jittered point inside every phase, so 
 differ and the rate varies within a phase. The inverse map is stored as ``warps``: for every canonical
 sample, the fractional sample index of the demonstration (the convention of
 :class:`jaxskill.align.GTWResult`), so ``warps[i, canonical_boundaries[k]] == boundaries[i, k]``
-exactly. Per demonstration the interior waypoints, the stiffness levels, the onset of the stiffening and
-a slow wiggle of the indicator vary, and white noise is added; all random draws are independent of the
-load, so the same key with another load changes only the lift-related stiffness.
+exactly. Per demonstration the bottle's place along the sweep, the base and holding stiffness and the
+noise vary; all random draws are independent of the load, so the same key with another load changes
+only the stiffness from the grip on, by a constant from the end of the pick on.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Sequence
 
 import equinox as eqx
@@ -62,25 +77,40 @@ __all__ = ["WaterDemos", "water_lifting_demonstrations", "lift_stiffness", "PHAS
 PHASES = ("reach", "pick", "approach", "lift", "place")
 PRIMITIVES = ("transport", "grasp", "lift_and_place")
 PHASE_PRIMITIVE = (0, 1, 0, 2, 2)
-NOMINAL_DURATIONS = (1.5, 1.0, 1.5, 1.2, 1.3)  # s
+NOMINAL_DURATIONS = (1.5, 1.0, 1.5, 1.25, 1.25)  # s
 # payload in kg: a 0.05 kg bottle and a fraction of 0.5 kg of water (as jaxskill.sim.lifting.PAYLOADS)
 LOADS = {"third": 0.05 + 0.5 / 3, "half": 0.05 + 0.5 / 2, "full": 0.05 + 0.5}
 # the seed's order: demonstrations 1, 3, 5, 6 with half a bottle, 2 and 4 with one third
 SEED_LOADS = ("half", "third", "half", "third", "half", "half")
 BASE_STIFFNESS = 0.15  # indicator while moving freely
 _LIFT_OFFSET, _LIFT_PER_KG = 0.2, 1.2  # peak indicator = offset + per_kg * payload
-_GRIP = 0.04  # co-contraction bump while gripping the handle
-_PRE_LIFT = 0.8  # fraction of the lift excess reached by the end of the approach
+# lifting and placing add to the level held since the grip: up by _RISE over the obstacle (sin of the
+# arc), down by _RELEASE at the goal (1 - cos): load-independent, so lift_stiffness - _RISE + _RELEASE / 2
+# is the level held while carrying the payload (third 0.24, half 0.34, full 0.64)
+_RISE, _RELEASE = 0.30, 0.16
+_TAU_GRIP = 0.15  # s, first-order time constant of the grip co-contraction
+_SETTLE = 5.0  # 1/s, decay rate of the pick's spiral onto the handle
+_TURN = 2 * np.pi * 0.8  # rad/s, angular rate of the wrist while seating the handle
+_RAMP = 0.15  # fraction of a phase spent accelerating (and decelerating): trapezoidal velocity
+_LIFT_RAMP = 0.1  # the same for the lift-and-place arc (of both phases)
+_PICK_ONSET = 0.35  # s, the pick's spiral takes this long to reach its rate
+_NOISE_TAU = 0.1  # s, correlation time of the motor noise
 _MAX_JITTER = 0.5
 
 # iiwa 7 joint space (rad). Start and goal are fixed (seed 002: "the start point and the goal are both
 # fixed in all demonstrations"); the interior waypoints vary per demonstration.
 _START = np.array([-0.55, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0])
 _SWEEP = np.array([1.0, 0.0, 0.35, 0.0, 0.0, 0.0, 0.0])  # transport direction: j1 with j3
-_REACH, _APPROACH = 0.45, 0.40  # sweep amplitudes of the two transports
+_REACH, _APPROACH = 0.42, 0.42  # sweep amplitudes of the two transports (one cruise speed, as the durations)
 _PICK = np.array([0.0, 0.08, 0.0, 0.0, 0.15, -0.08, 0.6])  # drop onto the handle, turn the wrist
 _CARRY = np.array([0.35, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0])  # sweep over the obstacle to the goal
 _HUMP = np.array([0.0, -0.35, 0.0, 0.25, 0.0, 0.6, 0.0])  # raise over the obstacle (tool kept ~vertical)
+_WRIST = (4, 6)  # j5, j7: the plane the wrist circles in while seating the handle
+# motor-noise gains per primitive and joint (x joint_noise) and on the indicator (x stiffness_noise)
+_JOINT_GAIN = np.array([[1.0, 0.3, 0.6, 0.3, 0.3, 0.3, 0.3],   # transport: speed fluctuations along the sweep
+                        [0.3, 0.6, 0.3, 0.3, 1.5, 1.0, 1.5],   # grasp: fine positioning of the wrist
+                        [0.5, 1.5, 0.3, 1.2, 0.3, 1.5, 0.3]])  # lift and place: the payload's sway
+_STIFF_GAIN = np.array([1.0, 2.5, 2.0])  # the grip's co-contraction is the noisiest
 
 
 def lift_stiffness(load) -> float:
@@ -185,10 +215,13 @@ def _pchip(xk, yk, x):
             + (-2 * t**3 + 3 * t**2) * yk[k + 1] + (t**3 - t**2) * h[k] * d[k + 1])
 
 
-def _mj(u):
-    """:func:`jaxskill.demos.minimum_jerk` in numpy (eager jnp would compile once per array shape)."""
+def _clock(u, ramp: float = _RAMP):
+    """Progress ``[0, 1] -> [0, 1]`` of a trapezoidal velocity profile that spends ``ramp`` of the time
+    accelerating and as much decelerating: a cruise at constant rate in between."""
     u = np.clip(u, 0.0, 1.0)
-    return 10 * u**3 - 15 * u**4 + 6 * u**5
+    v = 1.0 / (1.0 - ramp)
+    return np.where(u < ramp, 0.5 * v * u**2 / ramp,
+                    np.where(u > 1 - ramp, 1.0 - 0.5 * v * (1 - u) ** 2 / ramp, v * (u - 0.5 * ramp)))
 
 
 def _phase_of(c, edges):
@@ -197,24 +230,71 @@ def _phase_of(c, edges):
     return p, (c - edges[p]) / (edges[p + 1] - edges[p])
 
 
-def _template(c, edges, way, hump, onset):
-    """Noise-free joints ``(n, 7)`` and the lift-stiffness shape ``(n,)`` in [0, 1] and the grip bump
-    ``(n,)`` at canonical samples ``c``; ``way`` = waypoints (start, bottle, grasped, obstacle, goal)."""
+def _soft(s, ramp: float = _PICK_ONSET):
+    """Time ``s`` (s) with a soft start: the clock of a motion that takes ``ramp`` s to reach its rate."""
+    s = np.maximum(s, 0.0)
+    return np.where(s < ramp, 0.5 * s**2 / ramp, s - 0.5 * ramp)
+
+
+def _spiral(s, e0):
+    """The pick's settling onto the handle: the offset from the grasp posture after ``s`` seconds
+    ``(n, 7)``, decaying at ``_SETTLE`` per second and, in the wrist plane ``_WRIST``, turning at ``_TURN``."""
+    decay = np.exp(-_SETTLE * s)
+    e = decay[:, None] * e0[None, :]
+    a, b = _WRIST
+    cos, sin = np.cos(_TURN * s), np.sin(_TURN * s)
+    e[:, a] = decay * (cos * e0[a] - sin * e0[b])
+    e[:, b] = decay * (sin * e0[a] + cos * e0[b])
+    return e
+
+
+def _template(c, edges, way, hump, since, pick_dur):
+    """Noise-free joints ``(n, 7)`` and the lift's arc angle ``(n,)`` (0 where the lift starts, pi at the
+    goal, NaN before) at canonical samples ``c`` (phase edges ``edges``, nominal durations
+    :data:`NOMINAL_DURATIONS`); ``way`` = start, bottle, grasp posture, the approach's displacement and
+    the goal. The pick runs in real time: ``since`` ``(n,)`` s since the pick began (used in the pick),
+    ``pick_dur`` its duration, s; the approach and the lift start where it ends."""
     p, u = _phase_of(c, edges)
     q = np.empty((c.shape[0], 7))
-    for k in range(3):  # reach, pick, approach: rest to rest
-        sel = p == k
-        q[sel] = way[k] + (way[k + 1] - way[k]) * _mj(u[sel])[:, None]
-    sel = p >= 3  # lift and place: one sweep over both phases plus a hump peaking at their boundary
-    v = (c[sel] - edges[3]) / (edges[5] - edges[3])
-    rise = np.where(p[sel] == 3, _mj(u[sel]), 1.0 - _mj(u[sel]))
-    q[sel] = way[3] + (way[4] - way[3]) * _mj(v)[:, None] + hump * rise[:, None]
-    shape = np.zeros_like(c)
-    shape = np.where(p == 2, _PRE_LIFT * _mj((u - onset) / (0.9 - onset)), shape)
-    shape = np.where(p == 3, _PRE_LIFT + (1 - _PRE_LIFT) * _mj((u - 0.1) / 0.8), shape)
-    shape = np.where(p == 4, 1.0 - _mj((u - 0.15) / 0.7), shape)
-    grip = np.where(p == 1, _GRIP * np.sin(np.pi * u) ** 2, 0.0)
-    return q, shape, grip
+    start, bottle, grasp, approach, goal = way
+    sel = p == 0  # reach: a sweep at cruise speed
+    q[sel] = start + (bottle - start) * _clock(u[sel])[:, None]
+    sel = p == 1  # pick: a decaying spiral onto the handle
+    q[sel] = grasp + _spiral(_soft(since[sel]), bottle - grasp)
+    picked = grasp + _spiral(_soft(np.array([pick_dur])), bottle - grasp)[0]
+    sel = p == 2  # approach: the same sweep at the same cruise speed
+    obstacle = picked + approach
+    q[sel] = picked + approach * _clock(u[sel])[:, None]
+    sel = p >= 3  # lift and place: half an ellipse at constant angular rate, the apex at the phase boundary
+    phi = np.full(c.shape[0], np.nan)
+    phi[sel] = np.pi * _clock((c[sel] - edges[3]) / (edges[5] - edges[3]), _LIFT_RAMP)
+    half = 0.5 * (goal - obstacle)
+    q[sel] = obstacle + half + np.outer(-np.cos(phi[sel]), half) + np.outer(np.sin(phi[sel]), hump)
+    return q, phi
+
+
+def _stiffness(b, fs, phi, base, hold):
+    """The indicator ``(n,)`` of a demonstration with phase starts ``b`` (samples at ``fs``) and the
+    lift's arc angle ``phi``: at ``base`` while reaching; at the grip a first-order step up to ``hold``
+    (activation dynamics, time constant ``_TAU_GRIP`` s of real time: the co-contraction that holds the
+    payload), held while carrying the bottle to the obstacle; lifting and placing, the level reached at
+    the lift's start plus a load-independent function of the arc's state (``cos phi``, ``sin phi``):
+    up by ``_RISE`` over the obstacle, down by ``_RELEASE`` at the goal."""
+    n = int(b[-1])
+    t = np.arange(n, dtype=float)
+    p = np.clip(np.searchsorted(b, t, side="right") - 1, 0, len(PHASES) - 1)
+    # the pick's clock (a soft start, as the spiral's)
+    step = 1.0 - np.exp(-_soft(np.clip(t - b[1], 0, b[2] - b[1]) / fs) / _TAU_GRIP)
+    k = base + (hold - base) * step
+    k_lift = k[b[3] - 1]
+    sel = p >= 3
+    k[sel] = k_lift + _RISE * np.sin(phi[sel]) - _RELEASE * 0.5 * (1 - np.cos(phi[sel]))
+    return k
+
+
+def _hold_stiffness(load) -> float:
+    """The indicator while holding the payload (pick to approach): the lift's peak less the lift's rise."""
+    return lift_stiffness(load) - (_RISE - 0.5 * _RELEASE)
 
 
 def _check_key(key):
@@ -245,7 +325,7 @@ def _resolve_loads(load, n_demos: int) -> tuple:
 
 
 def water_lifting_demonstrations(key, n_demos: int = 6, *, load="half", fs: float = 100.0, jitter: float = 0.2,
-                                 joint_noise: float = 3e-4, stiffness_noise: float = 3e-3) -> WaterDemos:
+                                 joint_noise: float = 2e-3, stiffness_noise: float = 4e-3) -> WaterDemos:
     """Synthetic water-lifting demonstrations (seed 002, Sec. III): 7 joint angles and a stiffness indicator.
 
     Args:
@@ -258,8 +338,9 @@ def water_lifting_demonstrations(key, n_demos: int = 6, *, load="half", fs: floa
         fs: sample rate, Hz (the seed records at 100 Hz).
         jitter: spread of the phase durations: each is scaled by a factor in ``[1 - jitter, 1 + jitter]``
             and the whole demonstration by one in ``[0.9, 1.1]``; in ``[0, 0.5)``.
-        joint_noise: s.d. of white noise on the joint angles, rad.
-        stiffness_noise: s.d. of white noise on the indicator.
+        joint_noise: s.d. of the colored motor noise on the joint angles, rad (times the primitive's
+            gain per joint, ``_JOINT_GAIN``).
+        stiffness_noise: s.d. of the colored noise on the indicator (times ``_STIFF_GAIN``).
 
     Returns:
         :class:`WaterDemos`, padded to ``T = round(fs * 1.1 * (1 + jitter) * sum(NOMINAL_DURATIONS)) + 1``
@@ -314,13 +395,13 @@ def water_lifting_demonstrations(key, n_demos: int = 6, *, load="half", fs: floa
                       payload=jnp.asarray(np.array([LOADS[name] for name in loads])), loads=loads, fs=fs)
 
 
-_N_UNIFORM, _N_NORMAL = 20, 27  # per demonstration, besides the noise
+_N_UNIFORM, _N_NORMAL = 11, 4  # per demonstration, besides the noise
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2))
 def _draws(key, n_demos: int, n_max: int):
-    """All random numbers of every demonstration in one call: uniforms in [0, 1) ``(N, 20)`` and
-    normals ``(N, 27 + 8 n_max)``; demonstration ``i`` draws from ``fold_in(key, i)``."""
+    """All random numbers of every demonstration in one call: uniforms in [0, 1) ``(N, 11)`` and
+    normals ``(N, 4 + 8 n_max)``; demonstration ``i`` draws from ``fold_in(key, i)``."""
 
     def one(i):
         k_u, k_n = jax.random.split(jax.random.fold_in(key, i))
@@ -328,6 +409,16 @@ def _draws(key, n_demos: int, n_max: int):
                 jax.random.normal(k_n, (_N_NORMAL + 8 * n_max,), jnp.float32))
 
     return jax.vmap(one)(jnp.arange(n_demos))
+
+
+def _colored(white, fs):
+    """Unit-variance first-order (Ornstein-Uhlenbeck) noise of correlation time ``_NOISE_TAU`` along
+    the first axis of ``white``, stationary from the first sample."""
+    from scipy.signal import lfilter
+
+    a = math.exp(-1.0 / (fs * _NOISE_TAU))
+    out = lfilter([math.sqrt(1 - a * a)], [1.0, -a], white, axis=0, zi=a * white[:1])[0]
+    return out
 
 
 def _one_demo(uni, nrm, load, fs, jitter, joint_noise, stiffness_noise, c_edges, n_canon, n_max):
@@ -348,25 +439,27 @@ def _one_demo(uni, nrm, load, fs, jitter, joint_noise, stiffness_noise, c_edges,
     # the warp (canonical -> demonstration), inverted on a fine grid that holds every integer sample
     fine = np.linspace(0.0, n - 1.0, 8 * (n - 1) + 1)
     warp = np.interp(np.arange(n_canon, dtype=float), _pchip(d_knots, c_knots, fine), fine)
-    # waypoints: start and goal fixed, interior ones jittered
-    jit_w = 0.01 * nrm[:21].reshape(3, 7)
-    bottle = _START + _REACH * _SWEEP + jit_w[0]
-    grasped = bottle + _PICK + jit_w[1]
-    obstacle = grasped + _APPROACH * _SWEEP + jit_w[2]
+    # waypoints: start and goal fixed; the bottle (and so the obstacle's approach) a little further or
+    # closer along the sweep; the grasp posture relative to the bottle and the hump fixed
+    sweep = 0.02 * nrm[:2]
+    bottle = _START + (_REACH + sweep[0]) * _SWEEP
+    grasp = bottle + _PICK
+    approach = (_APPROACH + sweep[1]) * _SWEEP
     goal = _START + (_REACH + _APPROACH) * _SWEEP + _PICK + _CARRY
-    way = np.stack([_START, bottle, grasped, obstacle, goal])
-    s = nrm[21:27]
-    hump = _HUMP * (1 + 0.05 * s[0])
-    onset = 0.3 + 0.05 * np.clip(s[1], -2, 2)
-    q, shape, grip = _template(c, c_edges, way, hump, onset)
-    # stiffness: load-independent base, grip and wiggle; the load sets the lift excess only
-    base = BASE_STIFFNESS + 0.01 * s[2]
-    peak = lift_stiffness(load) * (1 + 0.06 * np.clip(s[3], -2, 2))
-    w = uni[11:20].reshape(3, 3)
-    wiggle = np.sum(0.006 * (0.5 + w[:, 2:3]) * np.sin(2 * np.pi * (0.2 + 0.6 * w[:, 0:1]) * t[None, :] / fs
-                                   + 2 * np.pi * w[:, 1:2]), axis=0)
-    k = base + grip + (peak - base) * shape + wiggle
-    q = q + joint_noise * nrm[_N_NORMAL:_N_NORMAL + 7 * n_max].reshape(n_max, 7)[:n]
-    k = k + stiffness_noise * nrm[_N_NORMAL + 7 * n_max:][:n]
+    s = nrm[2:4]
+    hump = _HUMP
+    # stiffness: a load-independent base; the load sets the level the grip steps up to (with a spread
+    # per demonstration), and the lift adds a load-independent rise to it
+    base = BASE_STIFFNESS + 0.01 * s[0]
+    hold = base + (_hold_stiffness(load) - BASE_STIFFNESS) * (1 + 0.1 * np.clip(s[1], -2, 2))
+    since = (t - b[1]) / fs
+    q, phi = _template(c, c_edges, np.stack([_START, bottle, grasp, approach, goal]), hump, since,
+                       (b[2] - b[1]) / fs)
+    k = _stiffness(b, fs, phi, base, hold)
+    # motor noise: colored, in the demonstration's time, its spread per primitive and joint
+    prim = np.asarray(PHASE_PRIMITIVE)[np.clip(np.searchsorted(b, t, side="right") - 1, 0, len(PHASES) - 1)]
+    noise = _colored(nrm[_N_NORMAL:].reshape(n_max, 8)[:n], fs)
+    q = q + joint_noise * _JOINT_GAIN[prim] * noise[:, :7]
+    k = k + stiffness_noise * _STIFF_GAIN[prim] * noise[:, 7]
     pad = lambda a: np.concatenate([a, np.repeat(a[-1:], n_max - n, axis=0)])  # noqa: E731
     return pad(q), pad(k), b, warp

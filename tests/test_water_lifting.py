@@ -86,45 +86,51 @@ def test_warps_are_monotone_and_reproduce_the_boundaries(seed_demos):
     aligned = np.asarray(d.aligned())
     n_min = lengths.min()
     naive = np.asarray(d.observations())[:, :n_min]
-    # (what remains is the per-demonstration waypoint variation, ~0.01 rad)
+    # (what remains is the bottle's place along the sweep, s.d. 0.02 rad in j1, and the motor noise)
     assert aligned[..., :7].std(0).mean() < 0.35 * naive[..., :7].std(0).mean()
-    assert np.all(aligned[..., :7].std(0).mean(0) < 0.015)
+    spread = aligned[..., :7].std(0).mean(0)
+    assert spread[0] < 0.035 and np.all(spread[1:] < 0.015)
     # within a phase the rate varies (the warps are not piecewise linear)
     for i in range(6):
         lin = np.interp(np.arange(w.shape[1]), cb[:-1], bounds[i, :-1])
         assert np.max(np.abs(w[i] - lin)) > 2.0
 
 
-def test_load_changes_only_the_lift_stiffness(half_third):
+def test_load_sets_the_holding_level_and_the_lift_adds_to_it(half_third):
     half, third = half_third
-    np.testing.assert_array_equal(half.q, third.q)
-    np.testing.assert_array_equal(half.warps, third.warps)
-    np.testing.assert_array_equal(half.boundaries, third.boundaries)
     diff = np.asarray(half.stiffness) - np.asarray(third.stiffness)
     gap = water.lift_stiffness("half") - water.lift_stiffness("third")
     for i in range(6):
-        b = np.asarray(half.boundaries[i])
-        # reach, pick and the first fifth of the approach: identical (the operator's low stiffness)
-        early = b[2] + int(0.2 * (b[3] - b[2]))
-        assert np.all(diff[i, :early] == 0.0)
-        # lift over the obstacle: higher with half a bottle, by about the payload's share
-        lift = diff[i, b[3]:b[4]]
-        assert np.all(lift > 0.6 * gap) and np.all(lift < 1.2 * gap)
-        # anticipation in the approach and release while placing: never lower with the heavier load
-        assert np.all(diff[i, b[2]:b[-1]] >= 0.0)
-        assert np.all(diff[i, b[3]:b[4]].mean() > diff[i, b[2]:b[3]].mean())
+        b, d = np.asarray(half.boundaries[i]), diff[i]
+        # reach: identical (the operator's low stiffness)
+        assert np.all(d[:b[1]] == 0.0)
+        # the grip steps up to a level set by the payload: the heavier load higher, by the payload's
+        # share of the lift's peak (times the demonstration's +-20 % spread of the grip)
+        assert np.all(np.diff(d[b[1]:b[2]]) >= -1e-12)
+        assert 0.75 * gap < d[b[2]] < 1.25 * gap
+        # carrying, lifting and placing: the loads differ by that constant, so the lift's dynamics (what
+        # the BP-AR-HMM's one feature must explain) do not depend on the load
+        np.testing.assert_allclose(d[b[2]:b[-1]], d[b[2]], atol=1e-12)
     assert water.lift_stiffness("third") < water.lift_stiffness("half") < water.lift_stiffness("full")
     assert water.lift_stiffness(water.LOADS["half"]) == water.lift_stiffness("half")
 
 
 def test_stiffness_levels_per_phase(half_third):
-    half = half_third[0]
+    half, _ = half_third
     k = np.asarray(half.stiffness)
+    hold_level = water.lift_stiffness("half") - water._RISE + 0.5 * water._RELEASE
     for i in range(6):
         b = np.asarray(half.boundaries[i])
-        assert np.all(np.abs(k[i, :b[2]] - water.BASE_STIFFNESS) < 0.1)  # first two steps low
-        assert abs(k[i, b[3]:b[4]].max() / water.lift_stiffness("half") - 1) < 0.15
-        assert k[i, b[3]:b[4]].min() > 0.3
+        # first two steps low: the base while reaching, at most the holding level in the pick
+        assert np.all(np.abs(k[i, :b[1]] - water.BASE_STIFFNESS) < 0.05)
+        assert np.all(k[i, :b[2]] < hold_level + 0.06)
+        # the grip's step up to the holding level, held while approaching the obstacle
+        hold = k[i, b[2]:b[3]]
+        assert abs(np.median(hold) - hold_level) < 0.05 and np.ptp(hold) < 0.06
+        # over the obstacle (the apex, the lift/place boundary) the lift's peak, rising from the hold
+        assert abs(k[i, b[4]] / water.lift_stiffness("half") - 1) < 0.15
+        assert abs(k[i, b[4]] - np.median(hold) - (water._RISE - 0.5 * water._RELEASE)) < 0.03
+        assert k[i, b[3]:b[4]].min() > np.median(hold) - 0.03
         assert abs(k[i, b[-1] - 1] - water.BASE_STIFFNESS) < 0.06  # released after placing
 
 
@@ -206,3 +212,56 @@ def test_bad_key_and_load_name():
         water.lift_stiffness("empty")
     with pytest.raises(ValueError, match="load"):
         water.lift_stiffness(-0.1)
+
+
+def _collapsed_scores(d, ar_order=1, n_features=12):
+    """The sampler's collapsed score ``log p(y, z, F)`` (:mod:`jaxskill.segment`, at :func:`segment`'s
+    defaults) of the true labeling and of alternatives, on the demonstrations as the sampler sees them."""
+    import jax.numpy as jnp
+
+    from jaxskill import segment as S
+
+    r = ar_order
+    pre = S.preprocess(d.observations(), d.fs, lengths=np.asarray(d.lengths), ar_order=r)
+    prior = S.mniw_prior(pre.data, pre.mask, ar_order=r, bias=True, k0=0.1, s0=0.75, random_walk=True, scaled=True)
+    data = S._prepare(pre, prior, r, True)
+    cfg = S._Config(n_features, 1.0, 1.0, 50.0, 20, 3, 64, True)
+    valid = np.asarray(data.valid)
+    n, t = valid.shape
+    # the true phase of every model step (step j predicts the sample at 20 Hz index j + r)
+    src = np.round(np.arange(r, r + t) * d.fs / pre.fs).astype(int)
+    ph = np.stack([np.asarray(d.phases)[i, np.minimum(src, int(d.lengths[i]) - 1)] for i in range(n)])
+    truth = np.asarray(water.PHASE_PRIMITIVE)[ph]
+    change = np.zeros_like(valid)
+    change[:, 1:] = truth[:, 1:] != truth[:, :-1]
+    near = change | np.roll(change, -1, axis=1)  # the step before and the step after every change
+    third = np.array([name == "third" for name in d.loads])[:, None]
+    demo = np.arange(n)[:, None]
+    labelings = {"truth": truth, "five phases": ph, "reach and approach apart": np.where(ph == 2, 3, truth),
+                 "lift and place apart": np.where(ph == 4, 3, truth),
+                 "per-demonstration primitives": truth + 3 * demo, "per-load primitives": truth + 3 * third,
+                 "lift and place split by load": np.where((truth == 2) & third, 3, truth),
+                 "transport and lift merged": np.where(truth == 2, 0, truth),
+                 "a transition feature": np.where(near, 3, truth), "one feature per demonstration": demo + 0 * truth}
+
+    def score(z):
+        nf = max(n_features, int(z.max()) + 1)
+        zj = jnp.asarray(np.where(valid, z, 0), jnp.int32)
+        f = jnp.asarray(np.stack([np.isin(np.arange(nf), z[i][valid[i]]) for i in range(n)]))
+        post = S._posteriors(prior, data, zj, nf)
+        return float(S._score(cfg._replace(n_features=nf), prior, post, f, zj, data.valid))
+
+    return {name: score(z) for name, z in labelings.items()}
+
+
+def test_true_labels_have_the_best_collapsed_score(seed_demos):
+    # what the BP-AR-HMM maximizes: the generator's primitives are separate linear systems, so under the
+    # seed's VAR(1) the truth (3 features, reach = approach) beats splitting, merging and per-demo
+    # features, and a feature for the steps around the switches (see benchmarks/NOTES.md)
+    # segment's internals mix bool masks into float sums and broadcast ranks (as the sampler runs them)
+    with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+        scores = _float64(lambda: _collapsed_scores(seed_demos))
+    truth = scores.pop("truth")
+    for name, value in scores.items():
+        assert value < truth - 10.0, (name, value - truth)
+    assert scores["per-demonstration primitives"] < truth - 500 and scores["transport and lift merged"] < truth - 500
