@@ -17,7 +17,8 @@
    ``SAG_FRACTION`` of the planned clearance. The generalized profile must clear the obstacle with a full
    bottle and the demonstrated one must not (the arrival error at the goal is reported too).
 
-Writes OUT/segmentation.png, OUT/alignment.png, OUT/stiffness.png, OUT/lift.png and OUT/results.json.
+Writes OUT/segmentation.png, OUT/alignment.png, OUT/stiffness.png, OUT/lift.png, OUT/lifting.gif (the
+generalized full-bottle lift) and OUT/results.json.
 
     python experiments/water_lifting.py [--out runs/water_lifting] [--seed 0] [--chains 10] [--sweeps 500]
                                         [--quick] [--no-sim]
@@ -172,6 +173,10 @@ def run_sim(original, general, axis_b, out: Path):
                for i, (p, m) in enumerate(cases)}
     summary["indicator_to_N_per_m"] = scale
     summary["seconds"] = seconds
+    # the full-bottle lift with the generalized stiffness as an animation
+    anim = lifting.animate(out / "lifting.gif", np.asarray(r.pos[2]), geometry=g, dt=float(arm.native.opt.timestep),
+                           target=np.asarray(path))
+    summary["animation"] = {"file": "lifting.gif", "frames": len(anim.index), "backend": anim.frames.backend}
     plt = plot.pyplot()
     dt = float(arm.native.opt.timestep)
     t = np.arange(n) * dt

@@ -118,3 +118,7 @@ def test_water_lifting_quick(tmp_path):
     assert 0.0 <= seg["hamming_error"] <= 1.0 and 0.0 <= seg["boundary_f1"] <= 1.0 and seg["distinct_features"] >= 1
     for fig in ("segmentation.png", "alignment.png", "stiffness.png", "lift.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
+    from PIL import Image
+
+    with Image.open(tmp_path / "lifting.gif") as gif:
+        assert gif.n_frames == sim["animation"]["frames"] >= 20
