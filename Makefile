@@ -24,7 +24,7 @@ run: $(STAMP)
 	$(VENV)/bin/jaxskill pipeline --out runs/pipeline
 
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not slow" -n 2
+	$(PY) -m pytest -q -m "not slow" -n 2 --durations=15
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
