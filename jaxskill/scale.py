@@ -31,7 +31,7 @@ argument whether it is batched (0) or shared by every item (None))::
     fits, info = scale.map(partial(gmm.fit_gmm, n_components=5, n_iter=100), keys, data)
     # HSMM forward of B sequences (T, d) under one model
     log_alpha, h = scale.map(partial(hsmm.forward, in_idx=[0]), model, xs, in_axes=(None, 0))
-    # MJX rollouts / the tuning loss: scale.sharded(rollout_fn, in_axes=(None, 0)) (or engine.sharded_vmap)
+    # MJX rollouts / the tuning loss: jaxskill.sim.engine.sharded_vmap is scale.sharded
     # PINN data-parallel training
     step = scale.data_parallel(pinn.make_train_step(opt, lam_max=0.4, warmup_steps=100), batch_argnums=(4,))
 

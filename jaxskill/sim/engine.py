@@ -323,36 +323,18 @@ def batched_model(model: mjx.Model, **fields):
 
 
 def sharded_vmap(fn, in_axes):
-    """``jit(vmap(fn, in_axes))`` with the batch split over every device JAX sees (``shard_map`` on a
-    1-D mesh). ``in_axes`` has one entry per positional argument: 0 (the whole pytree is batched on its
-    leading axis) or None (replicated). Falls back to the plain version on one device or when the
-    batch does not divide by the device count.
+    """``jit(vmap(fn, in_axes))`` with the batch split over every device JAX sees: :func:`jaxskill.scale.sharded`
+    (a 1-D ``"batch"`` mesh, the batch padded to a multiple of the device count and the padding cut off).
+    ``in_axes`` has one entry per positional argument: 0 (the whole pytree is batched on its leading axis)
+    or None (replicated).
 
     On XLA:CPU one device spreads the tiny ops of an MJX step badly over its threads; declaring one host
     device per core (``use_fast_cpu_flags(host_devices=...)``) and sharding the batch runs ~2x faster on
-    2 cores (benchmarks/NOTES.md). On one GPU this is the plain vmap.
+    2 cores (benchmarks/NOTES.md). On GPUs the same call spreads the batch over the cards.
     """
+    from .. import scale
+
     in_axes = tuple(in_axes)
     if any(ax not in (0, None) for ax in in_axes):
         raise ValueError(f"in_axes entries must be 0 or None, got {in_axes}.")
-    vm = jax.vmap(fn, in_axes=in_axes)
-    plain = jax.jit(vm)
-    devices = jax.devices()
-    if len(devices) == 1:
-        return plain
-    P = jax.sharding.PartitionSpec
-    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-    specs = tuple(P("batch") if ax == 0 else P() for ax in in_axes)
-    # check_vma=False: conditionals inside MJX and eqx.error_if mix replicated and per-shard values.
-    sharded = jax.jit(jax.shard_map(vm, mesh=mesh, in_specs=specs, out_specs=P("batch"), check_vma=False))
-
-    def call(*args):
-        if len(args) != len(in_axes):
-            raise ValueError(f"expected {len(in_axes)} arguments (one per in_axes entry), got {len(args)}.")
-        args = tuple(jax.tree.map(jnp.asarray, a) for a in args)
-        sizes = {leaf.shape[0] for ax, a in zip(in_axes, args) if ax == 0 for leaf in jax.tree.leaves(a)}
-        if len(sizes) == 1 and next(iter(sizes)) % len(devices) == 0:
-            return sharded(*args)
-        return plain(*args)
-
-    return call
+    return scale.sharded(fn, in_axes)
