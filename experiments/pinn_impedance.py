@@ -57,7 +57,7 @@ MODELS = {"mlp": ("TCN-MLP", "mlp", 0.0, "axis"), "pinn0": ("TCN-PINN (lambda = 
 TRAIN_ORDER = ("pinn", "pinn0", "mlp", "pinnrow")  # the headline comparison first
 
 
-def configurations(targets, ablation: bool, **train):
+def configurations(targets, ablation: bool, *, row: bool = True, **train):
     """name -> (TrainConfig, data, table key), in the order they are trained: Table II on the first target
     kind (static + dynamic first, so the headline comparison is done first), the Table III ablations, then
     Table II on the other target kinds."""
@@ -67,7 +67,7 @@ def configurations(targets, ablation: bool, **train):
         return {f"{key}-{data}-{tgt}": (TrainConfig(kind=MODELS[key][1], lam_max=MODELS[key][2],
                                                     physics=MODELS[key][3], targets=tgt, **train), data,
                                         ("II", key, data))
-                for data in ("all", "static") for key in TRAIN_ORDER}
+                for data in ("all", "static") for key in TRAIN_ORDER if row or key != "pinnrow"}
 
     out = table2(targets[0])
     if ablation:
@@ -217,7 +217,8 @@ def run(args):
     ws = build_windows(args, out)
     sets = splits(ws, args.subjects, args.seed)
     train_kw = dict(max_epochs=args.epochs, patience=args.patience, warmup_epochs=args.warmup, seed=args.seed)
-    configs = configurations(args.targets, not args.no_ablation, **train_kw)
+    # the row form of eq. 8 is a full-size comparison; --quick (CI) trains the thesis's Table II only
+    configs = configurations(args.targets, not args.no_ablation, row=not args.quick, **train_kw)
     if args.configs:
         unknown = sorted(set(args.configs) - set(configs))
         if unknown:

@@ -83,7 +83,7 @@ def test_hsmm_pushing_quick(tmp_path):
 def test_pinn_impedance_quick(tmp_path):
     res = _load("pinn_impedance").main(["--quick", "--no-ablation", "--out", str(tmp_path)])
     saved = {p.stem: json.loads(p.read_text()) for p in (tmp_path / "results").glob("*.json")}
-    assert set(saved) == set(res["results"]) and len(saved) == 8  # the Table II configurations
+    assert set(saved) == set(res["results"]) and len(saved) == 6  # the Table II configurations
     assert json.loads((tmp_path / "results.json").read_text())["results"].keys() == saved.keys()
     for r in saved.values():
         for where in ("held_out_windows", "held_out_subjects"):
