@@ -7,6 +7,7 @@ import pytest
 from conftest import load_experiment as _load
 
 
+@pytest.mark.slow  # an end-to-end run (about 4 min on 2 cores); its kernels have fast tests of their own
 def test_identification_quick(tmp_path):
     res = _load("identification").main(["--quick", "--out", str(tmp_path)])
     saved = json.loads((tmp_path / "results.json").read_text())
