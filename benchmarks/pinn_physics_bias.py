@@ -29,7 +29,7 @@ def main(argv=None):
     import numpy as np
 
     from jaxskill import human, identify
-    from jaxskill.pinn.dataset import WINDOW, Protocol, RATE, _simulate_trial
+    from jaxskill.pinn.dataset import RATE, WINDOW, Protocol, _simulate_trial
 
     proto, arm = Protocol(), human.default_subject()
     simulate = jax.jit(lambda k, q, level: _simulate_trial(k, arm, q, level, proto))
