@@ -374,23 +374,19 @@ def html_report(out, results: dict, *, subject, scene, target, run: dict, dt: fl
     """Write ``OUT/report.html`` from a finished run: the :func:`run` tables, its figures (:data:`PLOTS`),
     the stiffness ellipsoids (:data:`HTML_PLOTS`) and ``OUT/reproduction.gif``, the nominal reproduction
     ``run`` (``pos``, ``stiffness`` ``(T, 3)`` at ``dt``) of the band ``scene`` rendered at ``frames``
-    frames (joint angles from the tool path by IK, :func:`jaxskill.render.tool_path_qpos`).
+    frames (:func:`jaxskill.render.animate_tool_path`: joint angles from the tool path by IK).
     Returns the :class:`jaxskill.render.Frames` (which backend drew them)."""
     from . import render, report
 
     out = Path(out)
     _identification_ellipsoids(results, subject, out / "stiffness_identified.png")
     _trajectory_ellipsoids(run["pos"], run["stiffness"], out / "stiffness_trajectory.png")
-    pos = np.asarray(run["pos"], dtype=float)
-    idx = render.frame_indices(pos.shape[0], dt, 1.0 / dt, max_frames=frames)
-    qpos, ik_err = render.tool_path_qpos(scene, pos[idx])
-    step = (idx[-1] - idx[0]) * dt / max(len(idx) - 1, 1)
-    shown = render.render_frames(scene, qpos, step, fps=1.0 / step, max_frames=None, backend=backend, width=width,
-                                 height=height, target=target)
-    render.write_animation(out / ANIMATION, shown)
+    anim = render.animate_tool_path(out / ANIMATION, scene, run["pos"], dt, fps=1.0 / dt, max_frames=frames,
+                                    backend=backend, width=width, height=height, target=target)
+    shown = anim.frames
     caption = (f"10 lb reproduction (nominal), {len(shown.frames)} frames at {shown.fps:.1f} fps, drawn by "
                f"'{shown.backend}'" + (f" (skipped: {shown.skipped})" if shown.skipped else "")
-               + f"; tool path -> joint angles by IK, max residual {1e3 * float(ik_err.max()):.2f} mm/mrad. "
+               + f"; tool path -> joint angles by IK, max residual {1e3 * float(anim.ik_error.max()):.2f} mm/mrad. "
                "Dark line: DMP reference; blue: the tool's path; red: the band.")
     images = {caption_: out / name for name, caption_ in {**PLOTS, **HTML_PLOTS}.items() if (out / name).exists()}
     title = f"jaxskill pipeline (seed {results['seed']}{', quick' if results['quick'] else ''})"
