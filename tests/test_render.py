@@ -130,9 +130,20 @@ def test_bad_inputs(band_scene, tmp_path):
 
 @pytest.mark.skipif(render.ffmpeg_path() is None, reason="ffmpeg not on PATH (apt-get install ffmpeg for MP4)")
 def test_mp4(tmp_path):
-    frames = np.stack([np.full((48, 64, 3), 10 * i, np.uint8) for i in range(10)])
+    """An H.264 MP4 that ffmpeg decodes back to the same ten frames (an odd size cropped to even, as yuv420p needs), with no
+    temporary file left."""
+    import subprocess
+
+    frames = np.stack([np.full((47, 63, 3), 20 * i, np.uint8) for i in range(10)])
+    frames[:, :10, :10] = [255, 0, 0]  # a red corner, to check the channel order
     out = render.write_animation(tmp_path / "a.mp4", frames, fps=10)
-    assert out.stat().st_size > 100 and out.read_bytes()[4:8] == b"ftyp"
+    assert out.read_bytes()[4:8] == b"ftyp" and [p.name for p in tmp_path.iterdir()] == ["a.mp4"]
+    raw = subprocess.run([render.ffmpeg_path(), "-loglevel", "error", "-i", str(out), "-f", "rawvideo", "-pix_fmt",
+                          "rgb24", "-"], capture_output=True, check=True).stdout
+    back = np.frombuffer(raw, np.uint8).reshape(-1, 46, 62, 3).astype(float)
+    assert back.shape[0] == 10
+    np.testing.assert_allclose(back[:, 20:, 20:].mean(axis=(1, 2, 3)), 20.0 * np.arange(10), atol=3.0)
+    np.testing.assert_allclose(back[:, 2:8, 2:8].mean(axis=(1, 2)), np.tile([255.0, 0.0, 0.0], (10, 1)), atol=40.0)
 
 
 # --------------------------------------------------------------------------- the pushing and lifting tasks
