@@ -143,7 +143,7 @@ def test_identify_coupled_recovers_full_matrices():
 
 
 def test_sin2_protocol_recovers_ground_truth_small_population():
-    """Reduced-size version of the must-reach check (100 subjects: benchmarks/identify_accuracy.py)."""
+    """Reduced-size version of the must-reach check (100 subjects: tests/test_identify_population.py, slow)."""
     n = 4
     arms = H.sample_population(jax.random.PRNGKey(10), n)
     run = jax.jit(jax.vmap(lambda k, a: protocols.zhang2025_protocol(k, a, n_trials=2, duration=20.0)))
