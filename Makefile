@@ -27,7 +27,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q -m "not slow" -n 2 --durations=15
 
 test-slow: $(STAMP)
-	$(PY) -m pytest -q -m slow
+	$(PY) -m pytest -q -m slow -n 2 --durations=15
 
 bench: $(BENCH_STAMP)
 	$(PY) benchmarks/identify.py
