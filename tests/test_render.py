@@ -130,8 +130,8 @@ def test_bad_inputs(band_scene, tmp_path):
 
 @pytest.mark.skipif(render.ffmpeg_path() is None, reason="ffmpeg not on PATH (apt-get install ffmpeg for MP4)")
 def test_mp4(tmp_path):
-    """An H.264 MP4 that ffmpeg decodes back to the same ten frames (an odd size cropped to even, as yuv420p needs), with no
-    temporary file left."""
+    """An H.264 MP4 that ffmpeg decodes back to the same ten frames (an odd size cropped to even, as yuv420p
+    needs), with no temporary file left."""
     import subprocess
 
     frames = np.stack([np.full((47, 63, 3), 20 * i, np.uint8) for i in range(10)])
