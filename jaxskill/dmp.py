@@ -28,6 +28,7 @@ the phase, so they stay synchronized under any change of duration.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 
@@ -93,6 +94,23 @@ def basis(s, n_basis: int, overlap: float = _OVERLAP):
     s = jnp.asarray(s)
     psi = jnp.exp(-jnp.asarray(h, s.dtype) * (s[..., None] - jnp.asarray(c, s.dtype)) ** 2)
     return s[..., None] * psi / jnp.sum(psi, axis=-1, keepdims=True)
+
+
+@functools.lru_cache(maxsize=64)
+def _ridge_projection(n: int, dt: float, n_basis: int, overlap: float, reg: float, pinv: bool) -> np.ndarray:
+    """``P`` ``(N, T)`` with ridge weights ``w = P F`` for the ``T`` samples of a demonstration, float64.
+
+    ``pinv``: movement_primitives' ``pinv(X^T X + reg I) X^T``; otherwise ``(X^T X + (reg + 1e-10) I)^-1 X^T``.
+    """
+    tau = (n - 1) * dt
+    s = np.exp(-_ALPHA_Z * np.arange(n) * dt / tau)
+    c, h = _centres_widths(n_basis, overlap)
+    psi = np.exp(-h * (s[:, None] - c) ** 2)
+    x = s[:, None] * psi / psi.sum(axis=1, keepdims=True)  # basis(s), (T, N)
+    gram = x.T @ x
+    if pinv:
+        return np.linalg.pinv(gram + reg * np.eye(n_basis)) @ x.T
+    return np.linalg.solve(gram + (reg + 1e-10) * np.eye(n_basis), x.T)
 
 
 def _forcing_amplitude(formulation, k, start, goal):
@@ -178,13 +196,14 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
         raise ValueError(f"formulation 'movement_primitives' uses overlap {_OVERLAP}, got {overlap}.")
     if not 0 < overlap < 1:
         raise ValueError(f"overlap must lie in (0, 1), got {overlap}.")
-    X = basis(s, n_basis, overlap)  # (T, N)
     if method == "ridge":
-        if formulation == "movement_primitives":
-            # its solve: pinv(X^T X + reg I) X^T F
-            w = (jnp.linalg.pinv(X.T @ X + reg * jnp.eye(n_basis, dtype=y.dtype)) @ (X.T @ target)).T
-        else:
-            w = jnp.linalg.solve(X.T @ X + (reg + 1e-10) * jnp.eye(n_basis, dtype=y.dtype), X.T @ target).T
+        # The design matrix depends only on (T, dt, N, overlap): its regularized pseudo-inverse is computed
+        # once in float64 and the fit is one matmul. Solving X^T X w = X^T F in float32 instead lost up to
+        # 4 % of the rolled-out values to rounding (cond(X^T X) ~ 1e8 with kernels overlapping at 0.8),
+        # and how much depended on the batch shape XLA compiled for.
+        proj = _ridge_projection(n, float(dt), n_basis, float(overlap), float(reg),
+                                 formulation == "movement_primitives")
+        w = jnp.einsum("nt,td->dn", jnp.asarray(proj, y.dtype), target)
     else:
         # LWR: w_i = sum_t psi_i s a F / sum_t psi_i (s a)^2 with the unnormalized kernel as the weighting
         c, h = _centres_widths(n_basis, overlap)

@@ -239,7 +239,8 @@ def test_gtw_output_length_warp_properties_and_padded_input():
     np.testing.assert_allclose(np.asarray(again.warps), w, rtol=1e-9, atol=1e-9)
     many = jax.vmap(lambda p, n: align.gtw(p, n, length=70, n_iter=6).warps)(
         np.stack([padded, padded[::-1]]), np.stack([lens, lens[::-1]]))
-    np.testing.assert_allclose(np.asarray(many[0]), w, rtol=1e-9, atol=1e-9)
+    # batched float64 reductions sum in another order, and six GTW iterations carry that on (3e-9 on AMD EPYC)
+    np.testing.assert_allclose(np.asarray(many[0]), w, rtol=1e-7, atol=1e-7)
     np.testing.assert_allclose(np.asarray(many[1]), w[::-1], rtol=1e-6, atol=1e-6)
 
 

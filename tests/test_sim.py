@@ -280,7 +280,9 @@ def test_batched_model_fields_vmap_like_per_item_models(band_skill):
     run = lambda m: band.rollout(arm, m, d0, short, jnp.array([900.0, 400.0, 700.0]), geometry=g).force  # noqa: E731
     via_axes = jax.jit(jax.vmap(run, in_axes=(axes,)))(batched)
     per_item = jnp.stack([jax.jit(run)(band.with_band(arm.model, k)) for k in ks])
-    np.testing.assert_allclose(via_axes, per_item, rtol=1e-5, atol=1e-6)
+    # float32 contact solves over 400 steps: batched and single programs round differently (4e-5 N seen)
+    np.testing.assert_allclose(via_axes, per_item, rtol=1e-4, atol=1e-4)
+    assert np.max(np.abs(per_item[0] - per_item[1])) > 100 * 1e-4  # the two stiffnesses give other forces
     with pytest.raises(ValueError, match="tendon_stiffness must have shape"):
         engine.batched_model(arm.model, tendon_stiffness=ks)
     with pytest.raises(ValueError, match="no field"):
