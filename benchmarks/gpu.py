@@ -418,7 +418,7 @@ def run_side(args, side):
         weight = sum(WEIGHT[n] for n in names[i:])
         share = max(left * WEIGHT[name] / weight, MIN_SECONDS[name]) if i < len(names) - 1 else left
         acc, cpu, quick = SIZES[name]
-        batches = quick if args.quick else (cpu if side == "cpu" else acc)
+        batches = quick if args.quick else (cpu if side == "cpu" else args.batches.get(name, acc))
         cfg = {"batches": batches, "repeats": 3 if args.quick else 5, "quick": args.quick, "notes": result["notes"],
                "share_end": time.perf_counter() + share,
                "profile": args.profile if (args.profile and name == "mjx" and side == args.main_side) else None}
@@ -443,6 +443,8 @@ def _child_cmd(args, side, limit):
            "--only", ",".join(args.only), "--time-limit", f"{limit:.0f}"]
     if args.quick:
         cmd.append("--quick")
+    for name, sizes in args.batches.items():
+        cmd += ["--batches", f"{name}={','.join(map(str, sizes))}"]
     if args.profile and args.main_side == side:
         cmd += ["--profile", str(args.profile)]
     return cmd
@@ -670,12 +672,24 @@ def main(argv=None):
     p.add_argument("--profile", default=None, help="write a jax.profiler trace of the MJX rollout here")
     p.add_argument("--time-limit", type=float, default=540.0, help="seconds for the whole run (both sides)")
     p.add_argument("--sequential", action="store_true", help="run the CPU side after the accelerator side")
+    p.add_argument("--batches", action="append", default=[], metavar="NAME=B1,B2,...",
+                   help="the accelerator side's batch sweep of one benchmark (repeatable), e.g. mjx=1,1024,16384")
     p.add_argument("--side", choices=("parent", "acc", "cpu"), default="parent", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     args.only = [s.strip() for s in args.only.split(",") if s.strip()]
     unknown = sorted(set(args.only) - set(BENCHES))
     if unknown:
         p.error(f"--only: unknown benchmark(s) {unknown}; choose from {list(BENCHES)}")
+    batches = {}
+    for item in args.batches:
+        name, _, sizes = item.partition("=")
+        try:
+            batches[name.strip()] = [int(b) for b in sizes.split(",")]
+        except ValueError:
+            p.error(f"--batches: expected NAME=B1,B2,... with integer batches, got {item!r}")
+        if name.strip() not in BENCHES or not batches[name.strip()] or min(batches[name.strip()]) < 1:
+            p.error(f"--batches: expected NAME=B1,B2,... with NAME in {list(BENCHES)} and batches >= 1, got {item!r}")
+    args.batches = batches
     if args.time_limit <= 0 or not math.isfinite(args.time_limit):
         p.error(f"--time-limit must be a positive number of seconds, got {args.time_limit}")
     if args.side != "parent":
