@@ -154,42 +154,36 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
     y = as_float_array("y", y, min_ndim=1)
     if y.ndim == 1:
         y = y[:, None]
-    if y.ndim > 2:
-        # Demonstrations of one length and rate share the phase and the design matrix: fit them as the
-        # channels of one DMP (one solve for all), then restore the batch axes.
-        batch, (n_t, d) = y.shape[:-2], y.shape[-2:]
-        flat = jnp.moveaxis(y.reshape((-1, n_t, d)), 0, 1).reshape(n_t, -1)
-        m = fit(flat, dt, n_basis=n_basis, formulation=formulation, reg=reg, method=method,
-                stiffness=stiffness, overlap=overlap)
-        unflat = lambda a: a.reshape(batch + (d,) + a.shape[1:])  # noqa: E731
-        return DMP(unflat(m.weights), unflat(m.start), unflat(m.goal), m.tau, unflat(m.stiffness),
-                   m.formulation, m.overlap)
-    n = y.shape[0]
+    # A batch (..., T, D) of equally long demonstrations shares the phase and the design matrix: every
+    # step below broadcasts over the leading axes, and one matmul fits them all.
+    n, n_ch = y.shape[-2:]
     if n < max(n_basis, 3):
         raise ValueError(f"y has {n} samples, fewer than n_basis = {n_basis} (and at least 3 are needed).")
     check_finite("y", y)
     if formulation == "movement_primitives" and method != "ridge":
         raise ValueError("formulation 'movement_primitives' uses one ridge solve; pass method='ridge'.")
-    k = jnp.full(y.shape[1], _MP_K if (stiffness is None or formulation == "movement_primitives")
+    k = jnp.full(y.shape[:-2] + (n_ch,), _MP_K if (stiffness is None or formulation == "movement_primitives")
                  else float(stiffness), y.dtype)
     tau = jnp.asarray((n - 1) * dt, y.dtype)
-    start, goal = y[0], y[-1]
+    start, goal = y[..., 0, :], y[..., -1, :]
     if formulation == "ijspeert" and is_concrete(y):
         same = np.isclose(np.asarray(goal), np.asarray(start), rtol=0, atol=1e-9 * (1 + np.abs(np.asarray(goal))))
         if np.any(same):
+            channels = np.flatnonzero(same.reshape(-1, n_ch).any(axis=0)).tolist()
             warnings.warn(
-                f"ijspeert DMP: start equals goal on channel(s) {np.flatnonzero(same).tolist()}; the forcing "
-                "term (g - x0) f(s) vanishes there, so the shape cannot be learned (its weights are set to "
-                "0 and the channel rolls out as a constant). Use formulation='park' or "
-                "'movement_primitives' for such channels.", stacklevel=2)
+                f"ijspeert DMP: start equals goal on channel(s) {channels}; the forcing term (g - x0) f(s) "
+                "vanishes there, so the shape cannot be learned (its weights are set to 0 and the channel rolls "
+                "out as a constant). Use formulation='park' or 'movement_primitives' for such channels.",
+                stacklevel=2)
     # numpy.gradient's estimate, as movement_primitives: central inside, one-sided at the ends
-    yd = jnp.gradient(y, dt, axis=0).at[-1].set(0.0)
-    ydd = jnp.gradient(yd, dt, axis=0).at[-1].set(0.0)
+    yd = jnp.gradient(y, dt, axis=-2).at[..., -1, :].set(0.0)
+    ydd = jnp.gradient(yd, dt, axis=-2).at[..., -1, :].set(0.0)
     d = 2.0 * jnp.sqrt(k)
-    force = tau**2 * ydd - k * (goal - y) + d * tau * yd  # = A(s), (T, D)
+    row = lambda a: a[..., None, :]  # noqa: E731  (..., D) -> (..., 1, D), against (..., T, D)
+    force = tau**2 * ydd - row(k) * (row(goal) - y) + row(d) * tau * yd  # = A(s), (..., T, D)
     s = phase(jnp.arange(n, dtype=y.dtype) * dt, tau)
     scale, offset = _forcing_amplitude(formulation, k, start, goal)
-    target = force - offset * s[:, None]
+    target = force - row(offset) * s[:, None]
     if overlap is None:
         overlap = _OVERLAP if method == "ridge" else 0.1
     if formulation == "movement_primitives" and overlap != _OVERLAP:
@@ -203,16 +197,15 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
         # and how much depended on the batch shape XLA compiled for.
         proj = _ridge_projection(n, float(dt), n_basis, float(overlap), float(reg),
                                  formulation == "movement_primitives")
-        w = jnp.einsum("nt,td->dn", jnp.asarray(proj, y.dtype), target)
+        w = jnp.einsum("nt,...td->...dn", jnp.asarray(proj, y.dtype), target)
     else:
         # LWR: w_i = sum_t psi_i s a F / sum_t psi_i (s a)^2 with the unnormalized kernel as the weighting
         c, h = _centres_widths(n_basis, overlap)
         psi = jnp.exp(-jnp.asarray(h, y.dtype) * (s[:, None] - jnp.asarray(c, y.dtype)) ** 2)  # (T, N)
-        w = (jnp.einsum("tn,t,td->dn", psi, s, target)
-             / (jnp.einsum("tn,t->n", psi, s * s)[None, :] + reg))
+        w = jnp.einsum("tn,t,...td->...dn", psi, s, target) / (jnp.einsum("tn,t->n", psi, s * s) + reg)
     # a forcing scale that is zero up to rounding (ijspeert with start == goal) would blow the weights up
-    usable = jnp.abs(scale) > 1e-6 * (jnp.max(jnp.abs(y), axis=0) + jnp.ptp(y, axis=0))
-    w = jnp.where(usable[:, None], w / jnp.where(usable, scale, 1.0)[:, None], 0.0)
+    usable = jnp.abs(scale) > 1e-6 * (jnp.max(jnp.abs(y), axis=-2) + jnp.ptp(y, axis=-2))
+    w = jnp.where(usable[..., None], w / jnp.where(usable, scale, 1.0)[..., None], 0.0)
     return DMP(w, start, goal, tau, k, formulation, overlap)
 
 
