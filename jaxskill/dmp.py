@@ -128,7 +128,7 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
 
     Args:
         y: demonstration ``(T, D)`` (or ``(T,)``), or a batch ``(..., T, D)`` of equally long ones, which
-            share the design matrix and are fitted in one solve (the DMP then has batch axes).
+            share the design matrix and are fitted in one matmul (the DMP then has batch axes).
         dt: sample period, s.
         n_basis: number of kernels N.
         formulation: ``"park"``, ``"ijspeert"`` or ``"movement_primitives"``.
