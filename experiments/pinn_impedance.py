@@ -49,15 +49,20 @@ PAPER_TABLE3 = {
     ("joints", "axis"): (0.344, 0.537, 0.358, 0.690, 0.413, 0.387, 0.372),
     ("emg", "joints", "axis"): (0.380, 0.408, 0.355, 0.714, 0.339, 0.568, 0.358),
 }
-# key -> (label, kind, lambda, physics form of eq. 8); "pinnrow" reconstructs the force from the 3-D motion with
-# predicted off-axis entries (jaxskill.pinn.models.reconstructed_force); the thesis has no such row
-MODELS = {"mlp": ("TCN-MLP", "mlp", 0.0, "axis"), "pinn0": ("TCN-PINN (lambda = 0)", "pinn", 0.0, "axis"),
-          "pinn": ("TCN-PINN (lambda > 0)", "pinn", 0.4, "axis"),
-          "pinnrow": ("TCN-PINN (lambda > 0, row eq. 8)", "pinn", 0.4, "row")}
-TRAIN_ORDER = ("pinn", "pinn0", "mlp", "pinnrow")  # the headline comparison first
+# key -> (label, kind, lambda, physics form of eq. 8, the estimates eq. 8 trains). The thesis has neither of the
+# last two rows: "pinnrow" reconstructs the force from the 3-D motion with predicted off-axis entries
+# (jaxskill.pinn.models.reconstructed_force); "pinnmk" lets eq. 8 train M and K only (its optimum for D lies
+# furthest from the true damping, benchmarks/NOTES.md)
+ALL = ("M", "D", "K")
+MODELS = {"mlp": ("TCN-MLP", "mlp", 0.0, "axis", ALL), "pinn0": ("TCN-PINN (lambda = 0)", "pinn", 0.0, "axis", ALL),
+          "pinn": ("TCN-PINN (lambda > 0)", "pinn", 0.4, "axis", ALL),
+          "pinnrow": ("TCN-PINN (lambda > 0, row eq. 8)", "pinn", 0.4, "row", ALL),
+          "pinnmk": ("TCN-PINN (lambda > 0, eq. 8 on M, K)", "pinn", 0.4, "axis", ("M", "K"))}
+TRAIN_ORDER = ("pinn", "pinn0", "mlp", "pinnmk", "pinnrow")  # the headline comparison first
+FULL_SIZE_ONLY = ("pinnmk", "pinnrow")  # not in --quick (CI): the thesis's Table II only
 
 
-def configurations(targets, ablation: bool, *, row: bool = True, **train):
+def configurations(targets, ablation: bool, *, extras: bool = True, **train):
     """name -> (TrainConfig, data, table key), in the order they are trained: Table II on the first target
     kind (static + dynamic first, so the headline comparison is done first), the Table III ablations, then
     Table II on the other target kinds."""
@@ -65,9 +70,9 @@ def configurations(targets, ablation: bool, *, row: bool = True, **train):
 
     def table2(tgt):
         return {f"{key}-{data}-{tgt}": (TrainConfig(kind=MODELS[key][1], lam_max=MODELS[key][2],
-                                                    physics=MODELS[key][3], targets=tgt, **train), data,
-                                        ("II", key, data))
-                for data in ("all", "static") for key in TRAIN_ORDER if row or key != "pinnrow"}
+                                                    physics=MODELS[key][3], physics_params=MODELS[key][4],
+                                                    targets=tgt, **train), data, ("II", key, data))
+                for data in ("all", "static") for key in TRAIN_ORDER if extras or key not in FULL_SIZE_ONLY}
 
     out = table2(targets[0])
     if ablation:
@@ -217,8 +222,7 @@ def run(args):
     ws = build_windows(args, out)
     sets = splits(ws, args.subjects, args.seed)
     train_kw = dict(max_epochs=args.epochs, patience=args.patience, warmup_epochs=args.warmup, seed=args.seed)
-    # the row form of eq. 8 is a full-size comparison; --quick (CI) trains the thesis's Table II only
-    configs = configurations(args.targets, not args.no_ablation, row=not args.quick, **train_kw)
+    configs = configurations(args.targets, not args.no_ablation, extras=not args.quick, **train_kw)
     if args.configs:
         unknown = sorted(set(args.configs) - set(configs))
         if unknown:

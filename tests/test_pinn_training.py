@@ -163,6 +163,38 @@ def test_scanned_and_host_looped_epochs_agree(windows):
         assert np.mean(diff > 3e-5 + 1e-4 * np.abs(np.asarray(b))) < 1e-3 and diff.max() < 3 * 1e-3
 
 
+def test_physics_params_stop_eq8_gradient_into_the_excluded_estimates(windows):
+    """physics_params=("M", "K"): eq. 8 has the same value, but its gradient no longer reaches the D head,
+    while it still reaches the M and K heads; the data loss reaches all three."""
+    import equinox as eqx
+
+    from jaxskill.pinn.models import TCNPINN
+
+    train, _ = _split(windows)
+    norm = T.normalization(train, T.TrainConfig().channels, "true")
+    batch = T.batch_of(train, np.arange(16), "true")
+    model = TCNPINN(jax.random.PRNGKey(0), n_channels=37)
+
+    def grads(lam, params):
+        f = lambda m: T.objective(m, None, norm, batch, jax.random.PRNGKey(1), lam, inference=True,  # noqa: E731
+                                  physics_params=params)
+        (total, (l_data, l_phys, _)), g = eqx.filter_value_and_grad(f, has_aux=True)(model)
+        return float(l_phys), [float(jnp.abs(h.lin2.weight).sum()) for h in g.heads]
+
+    phys_all, g_all = grads(1.0, ("M", "D", "K"))
+    phys_mk, g_mk = grads(1.0, ("M", "K"))
+    _, g_data = grads(0.0, ("M", "K"))
+    assert phys_mk == pytest.approx(phys_all, rel=1e-6)
+    # heads 0 / 1 / 2 are M / D / K: with lambda = 1 the D head gets the data gradient alone
+    assert g_mk[1] == pytest.approx(g_data[1], rel=1e-5) and abs(g_all[1] - g_data[1]) > 1e-3 * g_data[1]
+    for i in (0, 2):
+        assert g_mk[i] == pytest.approx(g_all[i], rel=1e-5) and abs(g_mk[i] - g_data[i]) > 1e-3 * g_data[i]
+    with pytest.raises(ValueError, match="physics_params must be a non-empty subset"):
+        T.TrainConfig(physics_params=("M", "B"))
+    with pytest.raises(ValueError, match="physics_params must be a non-empty subset"):
+        T.TrainConfig(physics_params=())
+
+
 def test_fit_mlp_and_ablation_inputs(windows):
     train, val = _split(windows)
     cfg = T.TrainConfig(kind="mlp", groups=("emg", "axis"), lam_max=0.0, batch_size=16, max_epochs=2)

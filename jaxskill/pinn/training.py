@@ -27,7 +27,7 @@ from jaxtyping import Array, Float
 
 from .. import checkpoint
 from .dataset import CHANNEL_GROUPS, MLP_GROUPS, PINN_GROUPS, WindowSet, channel_indices, pulse_frame
-from .models import TCNMLP, TCNPINN, WINDOW, Metrics, apply, data_loss, metrics, physics_loss, physics_weight
+from .models import TARGETS, TCNMLP, TCNPINN, WINDOW, Metrics, apply, data_loss, metrics, physics_loss, physics_weight
 
 _AXIS = channel_indices("axis")
 
@@ -43,7 +43,10 @@ class TrainConfig:
     ``"axis"`` (default: seed 003's eq. 5 along the pulse axis, which misses the force of the hand's off-axis
     motion) or ``"row"`` (the network also predicts the off-axis entries of each parameter's row and the force
     is reconstructed from the 3-D motion, :func:`jaxskill.pinn.models.reconstructed_force`; what it did to the
-    estimates is in ``benchmarks/NOTES.md``). The TCN-MLP always uses the axis form.
+    estimates is in ``benchmarks/NOTES.md``). The TCN-MLP always uses the axis form. ``physics_params``: the
+    estimates eq. 8 trains (default all three); the others enter its reconstructed force with their gradient
+    stopped, so only the data loss fits them (on the simulated arm eq. 8's optimum for D lies furthest from the
+    true damping: ``benchmarks/NOTES.md``).
     """
 
     kind: str = "pinn"
@@ -57,6 +60,7 @@ class TrainConfig:
     warmup_epochs: int = 30
     seed: int = 0
     physics: str = "axis"
+    physics_params: tuple[str, ...] = TARGETS
 
     def __post_init__(self):
         if self.kind not in ("mlp", "pinn"):
@@ -67,6 +71,9 @@ class TrainConfig:
             raise ValueError(f"physics must be 'row' or 'axis', got {self.physics!r}.")
         if self.lam_max < 0:
             raise ValueError(f"lam_max must be >= 0, got {self.lam_max}.")
+        if not self.physics_params or not set(self.physics_params) <= set(TARGETS):
+            raise ValueError(f"physics_params must be a non-empty subset of {TARGETS}, got {self.physics_params!r} "
+                             "(lam_max=0 turns the physics loss off).")
         for name in ("batch_size", "max_epochs", "patience"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}.")
@@ -152,32 +159,43 @@ def batch_of(ws: WindowSet, idx, targets: str, *, frame: bool = False) -> Batch:
     return Batch(f(ws.x), f(ws.targets(targets)), f(ws.acc), f(ws.vel), f(ws.disp), f(ws.force), *kin3)
 
 
-def objective(model, state, norm: Normalization, batch: Batch, key, lam, *, inference: bool):
+def objective(model, state, norm: Normalization, batch: Batch, key, lam, *, inference: bool,
+              physics_params: tuple[str, ...] = TARGETS):
     """Eq. 6 on one batch: ``(total, (data, phys, new_state))``. A TCN-PINN with coupling outputs gets the
-    row form of eq. 8 (its off-axis entries are predicted in units of the training median)."""
+    row form of eq. 8 (its off-axis entries are predicted in units of the training median). Eq. 8's gradient
+    reaches only the estimates in ``physics_params``."""
+    trained = jnp.asarray([t in physics_params for t in TARGETS])
+
+    def physics_view(pred):
+        return pred if all(t in physics_params for t in TARGETS) else jnp.where(
+            trained, pred, jax.lax.stop_gradient(pred))
+
     if getattr(model, "coupling", False):
         if batch.acc3 is None:
             raise ValueError("the model has coupling outputs: its batch needs the pulse-frame signals "
                              "(batch_of(..., frame=True)).")
         pred, coupling, new_state = model.batched_full(norm(batch.x), state, key=key, inference=inference)
-        l_phys = physics_loss(pred, batch.acc3, batch.vel3, batch.disp3, batch.force, norm.f_scale,
+        l_phys = physics_loss(physics_view(pred), batch.acc3, batch.vel3, batch.disp3, batch.force, norm.f_scale,
                               coupling=coupling * norm.median[:, None])
     else:
         pred, new_state = apply(model, state, norm(batch.x), key, inference=inference)
-        l_phys = physics_loss(pred, batch.acc, batch.vel, batch.disp, batch.force, norm.f_scale)
+        l_phys = physics_loss(physics_view(pred), batch.acc, batch.vel, batch.disp, batch.force, norm.f_scale)
     l_data = data_loss(pred, batch.y, norm.median)
     return l_data + lam * l_phys, (l_data, l_phys, new_state)
 
 
-def make_train_step(optimizer: optax.GradientTransformation, *, lam_max: float, warmup_steps: int):
+def make_train_step(optimizer: optax.GradientTransformation, *, lam_max: float, warmup_steps: int,
+                    physics_params: tuple[str, ...] = TARGETS):
     """The jitted train step ``(model, state, opt_state, norm, batch, step, key) -> (model, state, opt_state,
-    (total, data, phys))``; ``step`` is the global step (an int array, so the warm-up does not retrace)."""
+    (total, data, phys))``; ``step`` is the global step (an int array, so the warm-up does not retrace);
+    ``physics_params`` as in :func:`objective`."""
 
     @eqx.filter_jit
     def train_step(model, state, opt_state, norm, batch, step, key):
         lam = physics_weight(step, warmup_steps, lam_max)
         grad_fn = eqx.filter_value_and_grad(objective, has_aux=True)
-        (total, (l_data, l_phys, state)), grads = grad_fn(model, state, norm, batch, key, lam, inference=False)
+        (total, (l_data, l_phys, state)), grads = grad_fn(model, state, norm, batch, key, lam, inference=False,
+                                                          physics_params=physics_params)
         total = eqx.error_if(total, ~jnp.isfinite(total), "training loss became non-finite (NaN/inf).")
         updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(model, eqx.is_array))
         return eqx.apply_updates(model, updates), state, opt_state, (total, l_data, l_phys)
@@ -321,7 +339,8 @@ def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *
     opt_state = optimizer.init(eqx.filter(model, eqx.is_array))
     steps_per_epoch = len(train) // config.batch_size
     train_step = make_train_step(optimizer, lam_max=config.lam_max,
-                                 warmup_steps=config.warmup_epochs * steps_per_epoch)
+                                 warmup_steps=config.warmup_epochs * steps_per_epoch,
+                                 physics_params=tuple(config.physics_params))
     run_epoch = make_epoch(train_step)
     train_data = batch_of(train, np.arange(len(train)), config.targets, frame=config.coupling)  # on the device once
     val_batch = batch_of(val, np.arange(len(val)), config.targets, frame=config.coupling)
