@@ -164,11 +164,12 @@ def objective(model, state, norm: Normalization, batch: Batch, key, lam, *, infe
     """Eq. 6 on one batch: ``(total, (data, phys, new_state))``. A TCN-PINN with coupling outputs gets the
     row form of eq. 8 (its off-axis entries are predicted in units of the training median). Eq. 8's gradient
     reaches only the estimates in ``physics_params``."""
-    trained = jnp.asarray([t in physics_params for t in TARGETS])
 
-    def physics_view(pred):
-        return pred if all(t in physics_params for t in TARGETS) else jnp.where(
-            trained, pred, jax.lax.stop_gradient(pred))
+    def physics_view(pred):  # eq. 8 sees every estimate but trains only those in physics_params
+        if set(physics_params) >= set(TARGETS):
+            return pred
+        trained = jnp.asarray([t in physics_params for t in TARGETS])
+        return jnp.where(trained, pred, jax.lax.stop_gradient(pred))
 
     if getattr(model, "coupling", False):
         if batch.acc3 is None:
