@@ -682,12 +682,12 @@ def main(argv=None):
         p.error(f"--only: unknown benchmark(s) {unknown}; choose from {list(BENCHES)}")
     batches = {}
     for item in args.batches:
-        name, _, sizes = item.partition("=")
+        name, _, sizes = (part.strip() for part in item.partition("="))
         try:
-            batches[name.strip()] = [int(b) for b in sizes.split(",")]
+            batches[name] = [int(b) for b in sizes.split(",")]
         except ValueError:
             p.error(f"--batches: expected NAME=B1,B2,... with integer batches, got {item!r}")
-        if name.strip() not in BENCHES or not batches[name.strip()] or min(batches[name.strip()]) < 1:
+        if name not in BENCHES or min(batches[name]) < 1:
             p.error(f"--batches: expected NAME=B1,B2,... with NAME in {list(BENCHES)} and batches >= 1, got {item!r}")
     args.batches = batches
     if args.time_limit <= 0 or not math.isfinite(args.time_limit):

@@ -34,6 +34,8 @@ use_fast_cpu_flags()
 import jax  # noqa: E402
 import numpy as np
 
+from jaxskill.pinn.models import TARGETS as ALL  # noqa: E402  (eq. 8 trains all three estimates)
+
 # seed 003 Table II / III: (M nMAE, M R2, D nMAE, D R2, K nMAE, K R2, mean nMAE), one subject, OLS targets
 PAPER_TABLE2 = {
     ("mlp", "static"): (0.380, 0.408, 0.355, 0.714, 0.339, 0.568, 0.358),
@@ -53,7 +55,6 @@ PAPER_TABLE3 = {
 # last two rows: "pinnrow" reconstructs the force from the 3-D motion with predicted off-axis entries
 # (jaxskill.pinn.models.reconstructed_force); "pinnmk" lets eq. 8 train M and K only (its optimum for D lies
 # furthest from the true damping, benchmarks/NOTES.md)
-ALL = ("M", "D", "K")
 MODELS = {"mlp": ("TCN-MLP", "mlp", 0.0, "axis", ALL), "pinn0": ("TCN-PINN (lambda = 0)", "pinn", 0.0, "axis", ALL),
           "pinn": ("TCN-PINN (lambda > 0)", "pinn", 0.4, "axis", ALL),
           "pinnrow": ("TCN-PINN (lambda > 0, row eq. 8)", "pinn", 0.4, "row", ALL),
