@@ -372,7 +372,7 @@ def main(argv=None):
         p.error("--steps, --rounds, --warmup and --batch must be >= 1")
 
     if args.device == "cpu":
-        use_fast_cpu_flags()  # before JAX starts
+        use_fast_cpu_flags(mjx=False)  # before JAX starts; the network trains faster with XLA's fusion emitters
         os.environ.setdefault("JAX_PLATFORMS", "cpu")
     import jax
 

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from jaxskill._platform import use_fast_cpu_flags
 
-use_fast_cpu_flags()
+use_fast_cpu_flags(mjx=False)  # networks only: XLA's fusion emitters train them faster
 
 import jax  # noqa: E402
 import numpy as np

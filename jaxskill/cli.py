@@ -800,11 +800,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 _SHARDED = {"pipeline", "tune"}  # batched MJX rollouts: one XLA:CPU device per core
+_NETWORKS_ONLY = {"train-pinn"}  # no MJX: XLA's fusion emitters stay on (faster for the TCN)
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    use_fast_cpu_flags(host_devices=-1 if args.command in _SHARDED else None)
+    use_fast_cpu_flags(host_devices=-1 if args.command in _SHARDED else None, mjx=args.command not in _NETWORKS_ONLY)
     try:
         return args.func(args)
     except (ValueError, TypeError, FileNotFoundError, IsADirectoryError) as err:
