@@ -30,6 +30,7 @@ keeps what it measured) and ``DIR/scaling.png`` (throughput against batch of ``m
 MJX rollout at its best batch.
 
     python benchmarks/gpu.py [--quick] [--only mjx,dmp] [--out runs/gpu] [--profile runs/gpu/trace]
+    python benchmarks/gpu.py --replot runs/gpu --out runs/gpu_plot    # the plot only, from results.json
 """
 
 from __future__ import annotations
@@ -674,8 +675,20 @@ def main(argv=None):
     p.add_argument("--sequential", action="store_true", help="run the CPU side after the accelerator side")
     p.add_argument("--batches", action="append", default=[], metavar="NAME=B1,B2,...",
                    help="the accelerator side's batch sweep of one benchmark (repeatable), e.g. mjx=1,1024,16384")
+    p.add_argument("--replot", default=None, metavar="DIR",
+                   help="only draw the scaling plot of DIR/results.json (a run on a host without matplotlib) "
+                        "into --out")
     p.add_argument("--side", choices=("parent", "acc", "cpu"), default="parent", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.replot is not None:
+        results = Path(args.replot) / "results.json"
+        if not results.is_file():
+            p.error(f"--replot: expected a folder holding results.json, got {args.replot!r}")
+        summary = json.loads(results.read_text())
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        plot(summary["accelerator"], summary["cpu"], Path(args.out) / "scaling.png")
+        print(f"wrote {Path(args.out) / 'scaling.png'}")
+        return 0
     args.only = [s.strip() for s in args.only.split(",") if s.strip()]
     unknown = sorted(set(args.only) - set(BENCHES))
     if unknown:
