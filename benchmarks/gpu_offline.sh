@@ -14,7 +14,8 @@
 # which `python benchmarks/gpu.py --replot DIR` draws here from DIR/results.json)
 #
 # Environment: LIMIT (s, default 480), ONLY (benchmarks, default all), EXTRA (more gpu.py arguments, e.g.
-# "--batches mjx=1,1024,16384"), OUT (output folder, default runs/gpu_bench).
+# "--batches mjx=1,1024,16384"), OUT (output folder, default runs/gpu_bench); RUN: another command to run
+# instead of gpu.py with the same setup, e.g. RUN="python3 experiments/pinn_impedance.py --out \$OUT/pinn ...".
 LIMIT=${LIMIT:-480}
 ONLY=${ONLY:-mjx,dmp,gmm,hsmm,population,pinn,tune}
 OUT=${OUT:-runs/gpu_bench}
@@ -28,6 +29,11 @@ lscpu | grep -E "Model name|^CPU\(s\)"
 python3 -c "import jax, mujoco, equinox, optax, orbax.checkpoint; from mujoco import mjx; print('jax', jax.__version__, 'mujoco',
 mujoco.__version__, 'equinox', equinox.__version__, 'optax', optax.__version__, jax.devices())" 2>&1 | tail -4
 echo "setup $(( $(date +%s) - t0 )) s"
+if [ -n "$RUN" ]; then
+  export OUT
+  bash -c "$RUN" 2>&1 | tee "$OUT/log.txt"
+  exit "${PIPESTATUS[0]}"
+fi
 # shellcheck disable=SC2086  # EXTRA is a list of arguments
 python3 benchmarks/gpu.py --only "$ONLY" --out "$OUT/gpu" --profile /tmp/trace --time-limit "$LIMIT" $EXTRA 2>&1 \
   | tee "$OUT/log.txt"
