@@ -685,9 +685,10 @@ def main(argv=None):
         if not results.is_file():
             p.error(f"--replot: expected a folder holding results.json, got {args.replot!r}")
         summary = json.loads(results.read_text())
-        Path(args.out).mkdir(parents=True, exist_ok=True)
-        plot(summary["accelerator"], summary["cpu"], Path(args.out) / "scaling.png")
-        print(f"wrote {Path(args.out) / 'scaling.png'}")
+        png = Path(args.out) / "scaling.png"
+        png.parent.mkdir(parents=True, exist_ok=True)
+        plot(summary["accelerator"], summary["cpu"], png)
+        print(f"wrote {png}")
         return 0
     args.only = [s.strip() for s in args.only.split(",") if s.strip()]
     unknown = sorted(set(args.only) - set(BENCHES))

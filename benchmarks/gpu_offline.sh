@@ -10,7 +10,7 @@
 #     optax==0.2.9 tqdm==4.70.2 etils==1.15.0 absl-py==2.5.1 zipp importlib_resources fsspec \
 #     orbax-checkpoint==0.12.13 tensorstore==0.1.87 aiofiles==25.1.0 humanize==4.17.0 simplejson==4.3.0 \
 #     msgpack==1.2.4 uvloop==0.24.0 prometheus_client==0.27.0
-# (about 52 MB; matplotlib is left out to stay inside the device tool's 64 MiB: gpu.py then skips its plot,
+# (about 50 MB; matplotlib is left out to stay inside the device tool's 64 MiB: gpu.py then skips its plot,
 # which `python benchmarks/gpu.py --replot DIR` draws here from DIR/results.json)
 #
 # Environment: LIMIT (s, default 480), ONLY (benchmarks, default all), EXTRA (more gpu.py arguments, e.g.
