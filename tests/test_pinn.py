@@ -221,6 +221,17 @@ def test_batched_forward_matches_per_window_reference(kind, c):
     mixed = x.at[3:].set(-x[3:] * 3.0)
     np.testing.assert_allclose(pinn.apply(model, state, mixed, jax.random.PRNGKey(5), inference=True)[0][:3],
                                batched[:3], rtol=1e-5, atol=1e-7)
+    if state is None:  # and the gradients (GroupNorm's hand-written backward against autodiff of equinox's layer)
+        weights = jnp.asarray([1.0, -0.5, 0.01])
+        def batched_loss(m):
+            return jnp.sum(pinn.apply(m, None, x, jax.random.PRNGKey(3), inference=True)[0] * weights)
+
+        def reference_loss(m):
+            return jnp.sum(jnp.stack([_reference_forward(m, None, w) for w in x]) * weights)
+
+        g, g_ref = eqx.filter_grad(batched_loss)(model), eqx.filter_grad(reference_loss)(model)
+        for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(g_ref)):
+            np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-4 * float(jnp.max(jnp.abs(b))))
 
 
 def test_batchnorm_training_matches_vmapped_single_window_calls():

@@ -222,6 +222,14 @@ def test_bad_training_input_is_named(windows):
         T.TrainConfig(targets="measured")
 
 
+def test_diverging_training_is_stopped_before_anything_is_saved(windows, tmp_path):
+    train, val = _split(windows)
+    cfg = T.TrainConfig(kind="mlp", groups=("emg", "axis"), lam_max=0.0, batch_size=16, max_epochs=2, lr=1e30)
+    with pytest.raises(FloatingPointError, match="non-finite .* epoch 0.*nothing of this epoch was saved"):
+        T.fit(train, val, cfg, checkpoint_dir=tmp_path / "ckpt", progress=False)
+    assert checkpoint.latest_step(tmp_path / "ckpt") is None
+
+
 def test_train_pinn_command_writes_a_resumable_estimator(windows, tmp_path, capsys):
     from jaxskill import cli
 

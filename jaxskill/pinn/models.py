@@ -24,6 +24,8 @@ streams that dominated the vmapped train step.
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -87,13 +89,47 @@ class _Dropout:
         return jnp.where(bits >= threshold, x / (1.0 - p), 0)
 
 
+@functools.partial(jax.custom_vjp, nondiff_argnums=(1,))
+def _standardize(y, eps: float):
+    """``(y - mean) / sqrt(var + eps)`` with the statistics over axes 1 and 3 of ``y (B, T, G, C / G)``.
+
+    Its own backward, ``rstd (g - mean(g) - x mean(g x))`` with ``x`` the output (means over the same axes),
+    is two reductions per group, against the longer chain XLA derives from the plain formula: 3-5 % off the
+    CPU train step of the TCN-PINN (``benchmarks/NOTES.md``)."""
+    return _standardize_fwd(y, eps)[0]
+
+
+def _group_mean(y):
+    """The mean of ``y (B, T, G, C / G)`` over axes 1 and 3, ``(B, 1, G, 1)``; for one group as a matrix-vector
+    product, which XLA:CPU runs 2x faster than its reduction over a window's 6272 entries."""
+    b, t, g, c = y.shape
+    if g != 1:
+        return jnp.mean(y, axis=(1, 3), keepdims=True)
+    return (y.reshape(b, t * c) @ jnp.full((t * c,), 1.0 / (t * c), y.dtype)).reshape(b, 1, 1, 1)
+
+
+def _standardize_fwd(y, eps):
+    mean = _group_mean(y)
+    var = jnp.maximum(0.0, _group_mean(jnp.square(y - mean)))
+    rstd = jax.lax.rsqrt(var + eps)
+    out = (y - mean) * rstd
+    return out, (out, rstd)
+
+
+def _standardize_bwd(eps, res, g):
+    out, rstd = res
+    mean_g = _group_mean(g)
+    mean_gx = _group_mean(g * out)
+    return (rstd * (g - mean_g - out * mean_gx),)
+
+
+_standardize.defvjp(_standardize_fwd, _standardize_bwd)
+
+
 def _group_norm(layer: eqx.nn.GroupNorm, h):
     """equinox's ``GroupNorm`` per window on channels-last ``(B, T, C)``: statistics over (T, C / groups)."""
     b, t, c = h.shape
-    y = h.reshape(b, t, layer.groups, c // layer.groups)
-    mean = jnp.mean(y, axis=(1, 3), keepdims=True)
-    var = jnp.maximum(0.0, jnp.var(y, axis=(1, 3), keepdims=True))
-    out = ((y - mean) * jax.lax.rsqrt(var + layer.eps)).reshape(h.shape)
+    out = _standardize(h.reshape(b, t, layer.groups, c // layer.groups), layer.eps).reshape(h.shape)
     return out * layer.weight + layer.bias if layer.channelwise_affine else out
 
 

@@ -189,17 +189,27 @@ def make_train_step(optimizer: optax.GradientTransformation, *, lam_max: float, 
                     physics_params: tuple[str, ...] = TARGETS):
     """The jitted train step ``(model, state, opt_state, norm, batch, step, key) -> (model, state, opt_state,
     (total, data, phys))``; ``step`` is the global step (an int array, so the warm-up does not retrace);
-    ``physics_params`` as in :func:`objective`."""
+    ``physics_params`` as in :func:`objective`.
 
-    @eqx.filter_jit
-    def train_step(model, state, opt_state, norm, batch, step, key):
+    The step does not check its loss for NaN/inf: an in-graph check (``eqx.error_if``) made the CPU step ~7 %
+    slower. :func:`fit` checks each epoch's mean losses on the host instead, before anything is saved."""
+
+    def step_on_arrays(static, params, state, opt_state, norm, batch, step, key):
         lam = physics_weight(step, warmup_steps, lam_max)
         grad_fn = eqx.filter_value_and_grad(objective, has_aux=True)
-        (total, (l_data, l_phys, state)), grads = grad_fn(model, state, norm, batch, key, lam, inference=False,
-                                                          physics_params=physics_params)
-        total = eqx.error_if(total, ~jnp.isfinite(total), "training loss became non-finite (NaN/inf).")
-        updates, opt_state = optimizer.update(grads, opt_state, eqx.filter(model, eqx.is_array))
-        return eqx.apply_updates(model, updates), state, opt_state, (total, l_data, l_phys)
+        (total, (l_data, l_phys, state)), grads = grad_fn(eqx.combine(params, static), state, norm, batch, key, lam,
+                                                          inference=False, physics_params=physics_params)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        return eqx.apply_updates(params, updates), state, opt_state, (total, l_data, l_phys)
+
+    # jax.jit over the model's arrays with its static part as a hashed static argument: ~3 % less host time
+    # per step on the CPU than eqx.filter_jit, which filters and recombines every argument on each call
+    jitted = jax.jit(step_on_arrays, static_argnums=0)
+
+    def train_step(model, state, opt_state, norm, batch, step, key):
+        params, static = eqx.partition(model, eqx.is_array)
+        params, state, opt_state, losses = jitted(static, params, state, opt_state, norm, batch, step, key)
+        return eqx.combine(params, static), state, opt_state, losses
 
     return train_step
 
@@ -378,6 +388,13 @@ def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *
                                                          jnp.asarray(order, jnp.int32),
                                                          jnp.asarray(epoch * steps_per_epoch, jnp.int32), k_train)
         train_losses = np.asarray(mean_losses)
+        if not np.isfinite(train_losses).all():
+            last = checkpoint.latest_step(checkpoint_dir) if checkpoint_dir is not None else None
+            raise FloatingPointError(
+                f"training loss became non-finite (NaN/inf) in epoch {epoch} (mean total/data/phys "
+                f"{train_losses.tolist()}); nothing of this epoch was saved"
+                + (f", the checkpoint of epoch {last} is intact" if last is not None else "")
+                + ". Lower config.lr or check the windows' scales.")
         val_losses = np.asarray(_eval_losses(model, state, norm, val_batch, lam_full))
         lam_now = float(physics_weight((epoch + 1) * steps_per_epoch, config.warmup_epochs * steps_per_epoch,
                                        config.lam_max))
