@@ -7,7 +7,8 @@ Softplus -> [M, D, K]. The loss is eq. 6: the data loss of eq. 7 (median-normali
 tau = 0.6, beta = 0.1, equal weights) plus lambda (cosine warm-up to 0.4 over 100 steps) times the
 physics loss of eq. 8 (excitation weights), on inputs z-scored inside the step; Adam, lr 1e-3.
 
-* jax: ``jaxskill.pinn.training.make_train_step`` (the library's own step: ``jax.jit`` over the model's arrays), float32;
+* jax: ``jaxskill.pinn.training.make_train_step`` (the library's own step: ``jax.jit`` over the model's arrays),
+  float32;
 * torch eager: ``nn.Module`` + ``torch.optim.Adam`` with ``zero_grad(set_to_none=True)``, ``backward()``,
   ``step()``, float32, ``torch.set_num_threads`` = the cores JAX uses;
 * torch compiled (``--torch-compile``, optional): the same network through ``torch.compile`` (the optimizer
