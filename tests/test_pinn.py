@@ -223,6 +223,7 @@ def test_batched_forward_matches_per_window_reference(kind, c):
                                batched[:3], rtol=1e-5, atol=1e-7)
     if state is None:  # and the gradients (GroupNorm's hand-written backward against autodiff of equinox's layer)
         weights = jnp.asarray([1.0, -0.5, 0.01])
+
         def batched_loss(m):
             return jnp.sum(pinn.apply(m, None, x, jax.random.PRNGKey(3), inference=True)[0] * weights)
 

@@ -191,7 +191,7 @@ def make_train_step(optimizer: optax.GradientTransformation, *, lam_max: float, 
     (total, data, phys))``; ``step`` is the global step (an int array, so the warm-up does not retrace);
     ``physics_params`` as in :func:`objective`.
 
-    The step does not check its loss for NaN/inf: an in-graph check (``eqx.error_if``) made the CPU step ~7 %
+    The step does not check its loss for NaN/inf: an in-graph check (``eqx.error_if``) made the CPU step 3-7 %
     slower. :func:`fit` checks each epoch's mean losses on the host instead, before anything is saved."""
 
     def step_on_arrays(static, params, state, opt_state, norm, batch, step, key):
