@@ -109,10 +109,9 @@ def _group_mean(y):
 
 
 def _standardize_fwd(y, eps):
-    mean = _group_mean(y)
-    var = jnp.maximum(0.0, _group_mean(jnp.square(y - mean)))
-    rstd = jax.lax.rsqrt(var + eps)
-    out = (y - mean) * rstd
+    centred = y - _group_mean(y)
+    rstd = jax.lax.rsqrt(_group_mean(jnp.square(centred)) + eps)
+    out = centred * rstd
     return out, (out, rstd)
 
 
