@@ -41,11 +41,11 @@ TARGETS = ("M", "D", "K")
 
 def _causal_conv(x, weight, bias, dilation: int, pad: int):
     """``x (B, T, C_in)`` (channels last) -> ``(B, T, C_out)``: the equinox ``Conv1d`` weights ``(out, in, k)``
-    and bias ``(out, 1)`` applied causally (``pad`` zeros on the left of time only)."""
+    and bias ``(out, 1)`` (or None: no bias) applied causally (``pad`` zeros on the left of time only)."""
     # (shifted matmuls, one per tap or concatenated, measured 30-80 % slower in the train step on XLA:CPU)
     y = jax.lax.conv_general_dilated(x, jnp.transpose(weight, (2, 1, 0)), (1,), [(pad, 0)],
                                      rhs_dilation=(dilation,), dimension_numbers=("NWC", "WIO", "NWC"))
-    return y + bias[:, 0]
+    return y if bias is None else y + bias[:, 0]
 
 
 def _mix32(h):
@@ -89,46 +89,52 @@ class _Dropout:
         return jnp.where(bits >= threshold, x / (1.0 - p), 0)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(1,))
-def _standardize(y, eps: float):
-    """``(y - mean) / sqrt(var + eps)`` with the statistics over axes 1 and 3 of ``y (B, T, G, C / G)``.
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def _standardize(y, shift, eps: float):
+    """GroupNorm(1, C) without its affine: ``(u - mean) / sqrt(var + eps)`` with ``u = y + shift``, the
+    statistics per window over (T, C) of ``y (B, T, C)``; ``shift (C,)`` is the preceding convolution's bias.
 
-    Its own backward, ``rstd (g - mean(g) - x mean(g x))`` with ``x`` the output (means over the same axes),
-    is two reductions per group, against the longer chain XLA derives from the plain formula: 3-5 % off the
-    CPU train step of the TCN-PINN (``benchmarks/NOTES.md``)."""
-    return _standardize_fwd(y, eps)[0]
-
-
-def _group_mean(y):
-    """The mean of ``y (B, T, G, C / G)`` over axes 1 and 3, ``(B, 1, G, 1)``; for one group as a matrix-vector
-    product, which XLA:CPU runs 2x faster than its reduction over a window's 6272 entries."""
-    b, t, g, c = y.shape
-    if g != 1:
-        return jnp.mean(y, axis=(1, 3), keepdims=True)
-    return (y.reshape(b, t * c) @ jnp.full((t * c,), 1.0 / (t * c), y.dtype)).reshape(b, 1, 1, 1)
+    This is the XLA:CPU train step's hot spot (16 of these per TCN-PINN step), so it is written for that
+    backend: the mean is a matrix-vector product of ``y`` itself plus ``mean(shift)`` (``u`` is never written
+    out for it), the variance a batched dot of the centred values with themselves (no squares written
+    out), and the backward is its own, ``rstd (g - mean(g) - x mean(g x))`` with ``x`` the output. Each of
+    these made the step faster, as measured in ``benchmarks/NOTES.md``."""
+    return _standardize_fwd(y, shift, eps)[0]
 
 
-def _standardize_fwd(y, eps):
-    centred = y - _group_mean(y)
-    rstd = jax.lax.rsqrt(_group_mean(jnp.square(centred)) + eps)
+def _window_mean(y):
+    """The mean of ``y (B, T, C)`` per window, ``(B, 1, 1)``, as a matrix-vector product (faster in XLA:CPU's
+    train step than its reduction)."""
+    b, t, c = y.shape
+    return (y.reshape(b, t * c) @ jnp.full((t * c,), 1.0 / (t * c), y.dtype)).reshape(b, 1, 1)
+
+
+def _window_dot(u, v):
+    """The mean of ``u v`` per window, ``(B, 1, 1)``, without writing the product out."""
+    b, t, c = u.shape
+    return (jnp.einsum("bn,bn->b", u.reshape(b, t * c), v.reshape(b, t * c)) / (t * c)).reshape(b, 1, 1)
+
+
+def _standardize_fwd(y, shift, eps):
+    centred = y + shift - (_window_mean(y) + jnp.mean(shift))
+    rstd = jax.lax.rsqrt(_window_dot(centred, centred) + eps)
     out = centred * rstd
     return out, (out, rstd)
 
 
 def _standardize_bwd(eps, res, g):
     out, rstd = res
-    mean_g = _group_mean(g)
-    mean_gx = _group_mean(g * out)
-    return (rstd * (g - mean_g - out * mean_gx),)
+    du = rstd * (g - _window_mean(g) - out * _window_dot(g, out))
+    return du, jnp.sum(du, axis=(0, 1))
 
 
 _standardize.defvjp(_standardize_fwd, _standardize_bwd)
 
 
-def _group_norm(layer: eqx.nn.GroupNorm, h):
-    """equinox's ``GroupNorm`` per window on channels-last ``(B, T, C)``: statistics over (T, C / groups)."""
-    b, t, c = h.shape
-    out = _standardize(h.reshape(b, t, layer.groups, c // layer.groups), layer.eps).reshape(h.shape)
+def _group_norm(layer: eqx.nn.GroupNorm, h, shift):
+    """equinox's ``GroupNorm(1, C)`` (the only one :class:`TCNBlock` builds) per window of ``h + shift`` on
+    channels-last ``(B, T, C)``; ``shift (C,)`` is the preceding convolution's bias."""
+    out = _standardize(h, shift, layer.eps)
     return out * layer.weight + layer.bias if layer.channelwise_affine else out
 
 
@@ -217,18 +223,18 @@ class TCNBlock(eqx.Module):
         return y[0].T, state
 
     def batched(self, x, state, *, drop: _Dropout, inference: bool, act, axis_name=None):
-        h = self.conv1.batched(x)
-        h, state = self._normalize(self.norm1, h, state, inference, axis_name)
+        h, state = self._conv_norm(self.conv1, self.norm1, x, state, inference, axis_name)
         h = drop(act(h), self.dropout.p)
-        h = self.conv2.batched(h)
-        h, state = self._normalize(self.norm2, h, state, inference, axis_name)
+        h, state = self._conv_norm(self.conv2, self.norm2, h, state, inference, axis_name)
         h = drop(act(h), self.dropout.p)
         return x + h, state
 
-    def _normalize(self, layer, h, state, inference, axis_name):
+    def _conv_norm(self, conv, layer, h, state, inference, axis_name):
         if self.norm == "batch":
-            return _batch_norm(layer, h, state, inference, axis_name)
-        return _group_norm(layer, h), state
+            return _batch_norm(layer, conv.batched(h), state, inference, axis_name)
+        # the conv bias goes into the GroupNorm, whose statistics then read the convolution's output directly
+        conv_out = _causal_conv(h, conv.conv.weight, None, conv.conv.dilation[0], conv.pad)
+        return _group_norm(layer, conv_out, conv.conv.bias[:, 0]), state
 
 
 class _Encoder(eqx.Module):
