@@ -172,7 +172,7 @@ def _linear(layer: eqx.nn.Linear, h):
 class CausalConv(eqx.Module):
     """A dilated 1-D convolution padded ``(k - 1) d`` on the left only, so output ``t`` sees inputs
     ``<= t`` (the receptive field grows only towards the past). ``__call__``: one window ``(C, T)``;
-    :meth:`batched`: channels last ``(B, T, C)``."""
+    :meth:`batched`: channels last ``(B, T, C)`` (``add_bias=False`` leaves the bias to a following GroupNorm)."""
 
     conv: eqx.nn.Conv1d
     pad: int = eqx.field(static=True)
@@ -184,8 +184,9 @@ class CausalConv(eqx.Module):
     def __call__(self, x: Float[Array, "C T"]) -> Float[Array, "C T"]:
         return self.batched(x.T[None])[0].T
 
-    def batched(self, x: Float[Array, "B T C"]) -> Float[Array, "B T C"]:
-        return _causal_conv(x, self.conv.weight, self.conv.bias, self.conv.dilation[0], self.pad)
+    def batched(self, x: Float[Array, "B T C"], *, add_bias: bool = True) -> Float[Array, "B T C"]:
+        bias = self.conv.bias if add_bias else None
+        return _causal_conv(x, self.conv.weight, bias, self.conv.dilation[0], self.pad)
 
 
 class TCNBlock(eqx.Module):
@@ -233,8 +234,7 @@ class TCNBlock(eqx.Module):
         if self.norm == "batch":
             return _batch_norm(layer, conv.batched(h), state, inference, axis_name)
         # the conv bias goes into the GroupNorm, whose statistics then read the convolution's output directly
-        conv_out = _causal_conv(h, conv.conv.weight, None, conv.conv.dilation[0], conv.pad)
-        return _group_norm(layer, conv_out, conv.conv.bias[:, 0]), state
+        return _group_norm(layer, conv.batched(h, add_bias=False), conv.conv.bias[:, 0]), state
 
 
 class _Encoder(eqx.Module):
