@@ -210,7 +210,8 @@ def main(argv=None):
     parser.add_argument("--ar-order", type=int, default=1,
                         help="VAR order of the features (seed 002: 1; 2 scores the true labels higher, see NOTES)")
     parser.add_argument("--chain-batch", type=int, default=None,
-                        help="chains per vmapped call (XLA:CPU stalls on >= 8 chains at --ar-order 2: use 5)")
+                        help="chains per vmapped call (default: all, or 5 at a time on the CPU at --ar-order 2, "
+                             "where XLA:CPU wedges on >= 8)")
     parser.add_argument("--gtw-iter", type=int, default=10, help="GTW alternations")
     parser.add_argument("--quick", action="store_true", help="CI size: fewer chains and sweeps")
     parser.add_argument("--no-sim", action="store_true", help="skip the MJX lift")

@@ -265,6 +265,31 @@ def _sym(a):
     return 0.5 * (a + jnp.swapaxes(a, -1, -2))
 
 
+def _difference_basis(d: int, r: int, bias: bool) -> np.ndarray:
+    """``T (m, m)`` taking the lags ``x = [y_{t-1} .. y_{t-r}, 1]`` to ``T x = [y_{t-1}, y_{t-1} - y_{t-2}, ..,
+    y_{t-r+1} - y_{t-r}, 1]`` (the identity for ``r = 1``).
+
+    The sampler works in this basis because on smooth data the lags are nearly collinear: at ``r = 2`` on
+    the water-lifting demonstrations cond(K0) is ~8e6 and the posteriors' up to ~1e8, beyond float32, whose
+    Choleskys then gave NaN scores and stuck chains. The model is unchanged: ``A x = (A T^-1)(T x)``, and the
+    MNIW prior maps to ``M0 T^-1``, ``T K0 T^T`` (:func:`_prior_in_basis`), so every likelihood and collapsed
+    score is the same in exact arithmetic."""
+    m = d * r + int(bias)
+    basis = np.eye(m)
+    eye = np.eye(d)
+    for j in range(1, r):
+        basis[j * d:(j + 1) * d, (j - 1) * d:j * d] = eye
+        basis[j * d:(j + 1) * d, j * d:(j + 1) * d] = -eye
+    return basis
+
+
+def _prior_in_basis(prior: MNIW, basis) -> MNIW:
+    """The MNIW prior of ``A`` as the prior of ``A' = A T^-1``, the dynamics on the regressors ``T x``."""
+    t = jnp.asarray(basis, prior.K.dtype)
+    return MNIW(prior.M @ jnp.linalg.inv(t), _sym(t @ prior.K @ t.T), prior.nu, prior.S)
+
+
+
 def mniw_posterior(prior: MNIW, x, y, weights) -> MNIW:
     """Conjugate MNIW posterior of a VAR ``y_t = A x_t + e_t`` from weighted samples.
 
@@ -1103,10 +1128,13 @@ def labels_to_boundaries(labels) -> np.ndarray:
     return np.flatnonzero(lab[1:] != lab[:-1]) + 1
 
 
-def _prepare(pre: Preprocessed, prior: MNIW, ar_order: int, bias: bool) -> _Data:
-    """The sampler's arrays: regressors, targets, the real-step mask and per-sample statistics (zero on
-    padding, so padding contributes nothing whatever it holds)."""
+def _prepare(pre: Preprocessed, prior: MNIW, ar_order: int, bias: bool, basis=None) -> _Data:
+    """The sampler's arrays: regressors (times ``basis.T`` if given, see :func:`_difference_basis`; ``prior``
+    must then be in that basis), targets, the real-step mask and per-sample statistics (zero on padding, so
+    padding contributes nothing whatever it holds)."""
     x, y, valid = _regressors(pre.data, pre.mask, ar_order, bias)
+    if basis is not None:
+        x = x @ basis.T
     dtype = jnp.result_type(float)
     xj, yj, vj = jnp.asarray(x, dtype), jnp.asarray(y, dtype), jnp.asarray(valid)
     st = tuple(s * vj[..., None, None] for s in _sample_stats(prior, xj, yj))
@@ -1154,16 +1182,19 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
             chains form a parallel-tempering ladder ``beta_c = beta_min^(c / (C - 1))`` (chain 0 at the
             posterior) with replica exchange after every sweep; the traces are then per temperature.
         chunk: at most this many sweeps per compiled call (the progress bar updates between calls).
-        chain_batch: run the independent chains this many at a time (default: all in one vmapped call).
-            XLA:CPU of jaxlib 0.10.2 was seen to stall on 8 or more vmapped chains with ``ar_order = 2``
-            (6 ran in seconds); pass e.g. 5 there. Not with ``tempering`` (replicas exchange states).
+        chain_batch: run the independent chains this many at a time (default: all in one vmapped call,
+            except 5 at a time on the CPU with ``ar_order >= 2``: there XLA:CPU's thread pool was seen to
+            wedge on 8 or more vmapped chains, every thread idle and the result never ready, where 6 ran in
+            seconds). Not with ``tempering`` (replicas exchange states).
         progress: show a tqdm progress bar.
 
     Returns:
         :class:`SegmentResult` of the chain whose best sample has the highest collapsed score
         ``log p(y, z, F)`` (Fox's and seed 002's choice of the run with the highest log likelihood).
     """
-    chain_batch = n_chains if chain_batch is None else chain_batch
+    if chain_batch is None:  # the CPU wedge on many vmapped VAR(2) chains (see the docstring)
+        wedges = ar_order >= 2 and tempering is None and jax.default_backend() == "cpu"
+        chain_batch = min(n_chains, 5) if wedges else n_chains
     for name, v in (("n_features", n_features), ("n_chains", n_chains), ("n_sweeps", n_sweeps),
                     ("init_features", init_features), ("chunk", chunk), ("ar_order", ar_order),
                     ("chain_batch", chain_batch)):
@@ -1188,7 +1219,9 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
     dtype = jnp.result_type(float)
     prior = mniw_prior(pre.data, pre.mask, ar_order=ar_order, bias=bias, k0=k0, s0=s0, nu0=nu0,
                        random_walk=random_walk, scaled=True)
-    data = _prepare(pre, prior, ar_order, bias)
+    basis = _difference_basis(d, ar_order, bias)  # the sampler's regressors: lags as differences (float32)
+    prior = _prior_in_basis(prior, basis)
+    data = _prepare(pre, prior, ar_order, bias, basis)
     window = max(2, int(round(birth_window * pre.fs)))
     cfg = _Config(int(n_features), float(alpha), float(gamma), float(kappa), window, int(init_features),
                   int(min(n * t, max(64, 16 * n))), bool(bias))
@@ -1234,6 +1267,7 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
     d_min = max(1, int(round(min_duration * pre.fs)))
     out = _finish(cfg, d_min, prior, data, states.best_f[best], states.best_z[best])
     zv, a, sigma, trans = (np.asarray(o) for o in out)
+    a = a @ basis.astype(a.dtype)  # back to the lags: A = A' T
     n, t = pre.mask.shape
     r = ar_order
     lab_m = np.full((n, t), -1, np.int32)

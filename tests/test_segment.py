@@ -160,6 +160,44 @@ def test_mniw_posterior_equals_closed_form(x64):
     np.testing.assert_allclose(S.mniw_log_marginal(prior, post), evidence, rtol=1e-10)
 
 
+def _collapsed_score(pre, z, r, basis, nf=4):
+    """The sampler's collapsed score of the labels ``z`` at VAR order ``r``, its regressors in the
+    difference basis or not, and the posterior-mean dynamics mapped back to the lags."""
+    prior = S.mniw_prior(pre.data, pre.mask, ar_order=r, scaled=True, random_walk=True)
+    t = S._difference_basis(pre.data.shape[-1], r, True) if basis else None
+    if basis:
+        prior = S._prior_in_basis(prior, t)
+    dat = S._prepare(pre, prior, r, True, t)
+    zj = jnp.asarray(z[:, : dat.valid.shape[1]])
+    f = jnp.asarray(np.stack([np.isin(np.arange(nf), zi) for zi in np.asarray(zj)]))
+    post = S._posteriors(prior, dat, zj, nf)
+    score = S._score(S._Config(nf, 1.0, 1.0, 50.0, 20, 3, 64, True), prior, post, f, zj, dat.valid)
+    a = np.asarray(post.M)
+    return float(score), (a @ t if basis else a)
+
+
+@pytest.mark.parametrize("r", [2, 3])
+def test_difference_basis_leaves_the_model_unchanged(x64, r):
+    """The sampler's regressors ``[y_{t-1}, y_{t-1} - y_{t-2}, .., 1]`` with the prior mapped to them give the
+    collapsed score and the dynamics of the lags ``[y_{t-1} .. y_{t-r}, 1]`` (a reparameterization)."""
+    rng = np.random.default_rng(4)
+    t, d = 60, 3
+    data = rng.normal(size=(2, t, d)).cumsum(1).cumsum(1) * 0.1  # smooth: nearly collinear lags
+    pre = S.Preprocessed(data, np.ones((2, t), bool), np.array([t, t]), 20.0, np.zeros(d), np.ones(d), 20.0,
+                         np.array([t, t]))
+    z = np.repeat(rng.integers(0, 4, size=(2, 6)), 10, axis=1)
+    basis = S._difference_basis(d, r, True)
+    assert basis.shape == (d * r + 1, d * r + 1) and abs(np.linalg.det(basis)) == 1.0
+    lags = S._regressors(data, pre.mask, r, True)[0]
+    np.testing.assert_allclose((lags @ basis.T)[..., d:2 * d], lags[..., :d] - lags[..., d:2 * d])
+    (s_lag, a_lag), (s_dif, a_dif) = (_collapsed_score(pre, z, r, b) for b in (False, True))
+    np.testing.assert_allclose(s_dif, s_lag, rtol=1e-10)
+    np.testing.assert_allclose(a_dif, a_lag, rtol=1e-8, atol=1e-8)
+    # the random-walk prior mean y_t = y_{t-1} is the same in both bases
+    prior = S.mniw_prior(data, pre.mask, ar_order=r, scaled=True, random_walk=True)
+    np.testing.assert_allclose(S._prior_in_basis(prior, basis).M, prior.M, atol=1e-12)
+
+
 def test_mniw_sample_and_gamma_moments(x64):
     prior, *_ = _mniw_case(seed=1)
     prior = prior._replace(nu=jnp.asarray(13.0))
@@ -353,3 +391,25 @@ def test_segment_water_lifting():
         major = [np.bincount(p[b[j] : b[j + 1]]).argmax() for j in range(5)]
         assert major[0] == major[2] and len(set(major)) == 4
     assert int(np.asarray(res.used).sum()) == 4
+
+
+@pytest.mark.slow  # an MCMC run (about 25 s)
+def test_segment_var2_in_float32():
+    """VAR(2) on the smooth water-lifting demonstrations in float32: every score and likelihood of the
+    traces is finite and the phases are found (with the lags themselves as regressors the first sweeps
+    gave NaN, all four chains stuck at one score, and a Hamming error of 0.54)."""
+    from jaxskill import water
+
+    jax.config.update("jax_enable_x64", True)
+    try:
+        d = water.water_lifting_demonstrations(jax.random.key(0), 6, load=water.SEED_LOADS)
+    finally:
+        jax.config.update("jax_enable_x64", False)
+    res = S.segment(jax.random.PRNGKey(1), d.observations(), lengths=d.lengths, fs=d.fs, n_chains=4, n_sweeps=40,
+                    ar_order=2)
+    assert res.A.shape[-1] == 2 * 8 + 1
+    assert np.all(np.isfinite(np.asarray(res.log_score))) and np.all(np.isfinite(np.asarray(res.log_likelihood)))
+    lengths = np.asarray(d.lengths)
+    true, found = np.asarray(d.labels), np.asarray(res.labels)
+    assert S.hamming_error([true[i, :n] for i, n in enumerate(lengths)],
+                           [found[i, :n] for i, n in enumerate(lengths)]) <= 0.2

@@ -214,9 +214,10 @@ def test_bad_key_and_load_name():
         water.lift_stiffness(-0.1)
 
 
-def _collapsed_scores(d, ar_order=1, n_features=12):
+def _collapsed_scores(d, ar_order=1, n_features=12, difference_basis=True):
     """The sampler's collapsed score ``log p(y, z, F)`` (:mod:`jaxskill.segment`, at :func:`segment`'s
-    defaults) of the true labeling and of alternatives, on the demonstrations as the sampler sees them."""
+    defaults) of the true labeling and of alternatives, on the demonstrations as the sampler sees them
+    (``difference_basis=False``: with the lags themselves as regressors)."""
     import jax.numpy as jnp
 
     from jaxskill import segment as S
@@ -224,7 +225,10 @@ def _collapsed_scores(d, ar_order=1, n_features=12):
     r = ar_order
     pre = S.preprocess(d.observations(), d.fs, lengths=np.asarray(d.lengths), ar_order=r)
     prior = S.mniw_prior(pre.data, pre.mask, ar_order=r, bias=True, k0=0.1, s0=0.75, random_walk=True, scaled=True)
-    data = S._prepare(pre, prior, r, True)
+    basis = S._difference_basis(pre.data.shape[-1], r, True) if difference_basis else None
+    if difference_basis:
+        prior = S._prior_in_basis(prior, basis)
+    data = S._prepare(pre, prior, r, True, basis)
     cfg = S._Config(n_features, 1.0, 1.0, 50.0, 20, 3, 64, True)
     valid = np.asarray(data.valid)
     n, t = valid.shape
@@ -265,3 +269,18 @@ def test_true_labels_have_the_best_collapsed_score(seed_demos):
     for name, value in scores.items():
         assert value < truth - 10.0, (name, value - truth)
     assert scores["per-demonstration primitives"] < truth - 500 and scores["transport and lift merged"] < truth - 500
+
+
+def test_var2_scores_are_accurate_in_float32(seed_demos):
+    # at VAR(2) the lags of these smooth demonstrations are nearly collinear (cond(K0) ~ 8e6); the sampler's
+    # difference basis keeps every float32 score within 2.4 nats of float64 (the labelings differ by hundreds),
+    # where the lags themselves were 2-29 nats off, NaN for one labeling, and gave the sampler's first sweeps
+    # NaN scores and stuck chains (benchmarks/NOTES.md)
+    with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+        exact = _float64(lambda: _collapsed_scores(seed_demos, ar_order=2))
+        lags = _float64(lambda: _collapsed_scores(seed_demos, ar_order=2, difference_basis=False))
+        jax.config.update("jax_enable_x64", False)
+        single = _collapsed_scores(seed_demos, ar_order=2)
+    for name, value in exact.items():
+        assert abs(lags[name] - value) < 1e-6 * abs(value), name
+        assert abs(single[name] - value) < 3.0, (name, single[name] - value)
