@@ -413,3 +413,14 @@ def test_segment_var2_in_float32():
     true, found = np.asarray(d.labels), np.asarray(res.labels)
     assert S.hamming_error([true[i, :n] for i, n in enumerate(lengths)],
                            [found[i, :n] for i, n in enumerate(lengths)]) <= 0.2
+
+
+@pytest.mark.slow  # two short MCMC runs
+def test_var2_chains_run_in_groups_of_five_on_the_cpu():
+    """Without ``chain_batch``, VAR(2) chains on the CPU run 5 at a time (the XLA:CPU wedge): the same
+    traces as asking for it."""
+    demos, _ = _switching_var()
+    kw = dict(SMALL, n_chains=6, n_sweeps=4, ar_order=2)
+    res, res5 = (S.segment(jax.random.PRNGKey(0), demos, chain_batch=b, **kw) for b in (None, 5))
+    np.testing.assert_array_equal(res.log_score, res5.log_score)
+    assert res.log_score.shape == (6, 4)
