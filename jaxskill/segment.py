@@ -285,9 +285,8 @@ def _difference_basis(d: int, r: int, bias: bool) -> np.ndarray:
 
 def _prior_in_basis(prior: MNIW, basis) -> MNIW:
     """The MNIW prior of ``A`` as the prior of ``A' = A T^-1``, the dynamics on the regressors ``T x``."""
-    t = jnp.asarray(basis, prior.K.dtype)
-    return MNIW(prior.M @ jnp.linalg.inv(t), _sym(t @ prior.K @ t.T), prior.nu, prior.S)
-
+    t, t_inv = (jnp.asarray(b, prior.K.dtype) for b in (basis, np.linalg.inv(basis)))  # both exact (entries 0, +-1)
+    return MNIW(prior.M @ t_inv, t @ prior.K @ t.T, prior.nu, prior.S)
 
 
 def mniw_posterior(prior: MNIW, x, y, weights) -> MNIW:
