@@ -1143,6 +1143,14 @@ def _prepare(pre: Preprocessed, prior: MNIW, ar_order: int, bias: bool, basis=No
     return _Data(xj, yj, vj, jnp.asarray(pre.lengths - ar_order), st, cum)
 
 
+def _prepare_in_difference_basis(pre: Preprocessed, prior: MNIW, ar_order: int, bias: bool):
+    """``(prior', data, T)``: the sampler's problem, with the lag prior ``prior`` and the regressors both in
+    the difference basis ``T`` of :func:`_difference_basis` (map posterior dynamics back with ``A' T``)."""
+    basis = _difference_basis(pre.data.shape[-1], ar_order, bias)
+    prior = _prior_in_basis(prior, basis)
+    return prior, _prepare(pre, prior, ar_order, bias, basis), basis
+
+
 def _largest_divisor(n, cap):
     return max(d for d in range(1, min(n, cap) + 1) if n % d == 0)
 
@@ -1218,9 +1226,8 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
     dtype = jnp.result_type(float)
     prior = mniw_prior(pre.data, pre.mask, ar_order=ar_order, bias=bias, k0=k0, s0=s0, nu0=nu0,
                        random_walk=random_walk, scaled=True)
-    basis = _difference_basis(d, ar_order, bias)  # the sampler's regressors: lags as differences (float32)
-    prior = _prior_in_basis(prior, basis)
-    data = _prepare(pre, prior, ar_order, bias, basis)
+    # the sampler's regressors: lags as differences (float32 accuracy at VAR(2+))
+    prior, data, basis = _prepare_in_difference_basis(pre, prior, ar_order, bias)
     window = max(2, int(round(birth_window * pre.fs)))
     cfg = _Config(int(n_features), float(alpha), float(gamma), float(kappa), window, int(init_features),
                   int(min(n * t, max(64, 16 * n))), bool(bias))

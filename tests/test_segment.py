@@ -164,10 +164,10 @@ def _collapsed_score(pre, z, r, basis, nf=4):
     """The sampler's collapsed score of the labels ``z`` at VAR order ``r``, its regressors in the
     difference basis or not, and the posterior-mean dynamics mapped back to the lags."""
     prior = S.mniw_prior(pre.data, pre.mask, ar_order=r, scaled=True, random_walk=True)
-    t = S._difference_basis(pre.data.shape[-1], r, True) if basis else None
     if basis:
-        prior = S._prior_in_basis(prior, t)
-    dat = S._prepare(pre, prior, r, True, t)
+        prior, dat, t = S._prepare_in_difference_basis(pre, prior, r, True)
+    else:
+        dat = S._prepare(pre, prior, r, True)
     zj = jnp.asarray(z[:, : dat.valid.shape[1]])
     f = jnp.asarray(np.stack([np.isin(np.arange(nf), zi) for zi in np.asarray(zj)]))
     post = S._posteriors(prior, dat, zj, nf)

@@ -225,10 +225,10 @@ def _collapsed_scores(d, ar_order=1, n_features=12, difference_basis=True):
     r = ar_order
     pre = S.preprocess(d.observations(), d.fs, lengths=np.asarray(d.lengths), ar_order=r)
     prior = S.mniw_prior(pre.data, pre.mask, ar_order=r, bias=True, k0=0.1, s0=0.75, random_walk=True, scaled=True)
-    basis = S._difference_basis(pre.data.shape[-1], r, True) if difference_basis else None
     if difference_basis:
-        prior = S._prior_in_basis(prior, basis)
-    data = S._prepare(pre, prior, r, True, basis)
+        prior, data, _ = S._prepare_in_difference_basis(pre, prior, r, True)
+    else:
+        data = S._prepare(pre, prior, r, True)
     cfg = S._Config(n_features, 1.0, 1.0, 50.0, 20, 3, 64, True)
     valid = np.asarray(data.valid)
     n, t = valid.shape
