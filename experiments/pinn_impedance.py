@@ -15,6 +15,11 @@ size. With --jobs N, N worker processes make the windows (subjects shared out), 
 configurations at once.
 
     python experiments/pinn_impedance.py [--quick] [--subjects N] [--test-subjects M] [--jobs N] [--out DIR]
+
+The thesis's own regime (one subject, OLS targets; benchmarks/NOTES.md has three seeds of it):
+
+    python experiments/pinn_impedance.py --subjects 1 --test-subjects 1 --targets ols --no-ablation \
+        --configs pinn-all-ols pinn0-all-ols --jobs 2
 """
 
 from __future__ import annotations
