@@ -1,4 +1,4 @@
-"""Seed 003's impedance estimators on synthetic humans: the Table II and Table III analogs.
+r"""Seed 003's impedance estimators on synthetic humans: the Table II and Table III analogs.
 
 Windows from a synthetic population by the thesis's protocol (6 static poses x low/high co-contraction x
 10/5 trials of 18 pulses, plus 5 dynamic trials; jaxskill.pinn.dataset), QC-gated. The training subjects'
