@@ -123,6 +123,8 @@ def test_bad_input_raises_naming_the_argument():
         tune.make_task(task.path[:-50], _stiffness_dmp(jnp.float32), geometry=FAST)
 
 
+@pytest.mark.slow  # ~1-2 min, nearly all of it compiling the float64 gradient through the rollout; the fast
+# suite keeps the MJX gradient check of tests/test_sim.py::test_band_gradients_match_finite_differences
 def test_objective_gradient_matches_central_differences(x64):
     """d(batch-mean objective)/d params through the MJX rollout vs central differences, in float64."""
     task = _task(jnp.float64)
