@@ -86,8 +86,11 @@ class Clock:
         return self.limit - (time.perf_counter() - self.t0)
 
 
-def measure(fn, repeats):
-    """(compile s = first call less the median, median s, all repeat times) of ``fn()``."""
+def measure(fn, repeats, until=math.inf):
+    """(compile s = first call less the median, median s, all repeat times) of ``fn()``.
+
+    Repeats stop early (after at least one) when another would end past ``until`` (perf_counter seconds),
+    and after three when they have taken 20 s."""
     import jax
 
     t0 = time.perf_counter()
@@ -98,7 +101,7 @@ def measure(fn, repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(fn())
         times.append(time.perf_counter() - t0)
-        if i >= 2 and sum(times) > 20.0:  # a slow item: three repeats are enough
+        if (i >= 2 and sum(times) > 20.0) or time.perf_counter() + max(times) > until:
             break
     med = statistics.median(times)
     return max(first - med, 0.0), med, times
@@ -107,15 +110,18 @@ def measure(fn, repeats):
 def sweep(name, batches, make, unit, work_of, repeats, share_end, notes):
     """Measure ``make(batch)`` (a zero-argument function) over the batches while they fit the share.
 
-    Returns rows; a batch that would not fit before ``share_end`` (perf_counter seconds) is skipped with a
-    note, and so are all larger ones."""
+    Returns rows; a batch whose compilation and two calls would not fit before ``share_end`` (perf_counter
+    seconds) is skipped with a note, and so are all larger ones. A call's time is extrapolated from the last
+    batch with the growth exponent of the last two (a GPU's time barely grows until it saturates; with one
+    batch measured, linear growth is assumed)."""
     rows = []
     last = None
+    exponent = 1.0
     for b in batches:
         now = time.perf_counter()
         if last is not None:
             lb, lcompile, lmed = last
-            estimate = lcompile + lmed * (b / lb) * (repeats + 1)
+            estimate = lcompile + lmed * (b / lb) ** exponent * 2
             if now + estimate > share_end:
                 notes.append(f"{name}: batches {', '.join(str(x) for x in batches if x >= b)} skipped (the next "
                              f"would take ~{estimate:.0f} s, {max(share_end - now, 0):.0f} s left of its share)")
@@ -125,7 +131,7 @@ def sweep(name, batches, make, unit, work_of, repeats, share_end, notes):
             break
         try:
             fn = make(b)
-            compile_s, med, times = measure(fn, repeats)
+            compile_s, med, times = measure(fn, repeats, share_end)
         except Exception as err:  # e.g. out of device memory: keep the smaller batches' figures
             notes.append(f"{name}: batch {b} failed ({type(err).__name__}: {str(err)[:300]}); larger ones skipped")
             print(f"  {notes[-1]}", flush=True)
@@ -135,6 +141,8 @@ def sweep(name, batches, make, unit, work_of, repeats, share_end, notes):
                      "compile_s": compile_s, "throughput": work / med, "times_s": times})
         print(f"  {name:10s} batch {b:6d}: {med * 1e3:10.3f} ms  {work / med:10.4g} {unit}  "
               f"(compile {compile_s:.1f} s)", flush=True)
+        if last is not None and b > last[0]:
+            exponent = min(max(math.log(med / last[2]) / math.log(b / last[0]), 0.0), 1.0)
         last = (b, compile_s, med)
     return rows
 
@@ -440,7 +448,8 @@ def run_side(args, side):
 
 
 def _child_cmd(args, side, limit):
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--side", side, "--out", str(args.out),
+    # -X faulthandler: a side that dies in native code (XLA, MuJoCo) prints where, instead of nothing
+    cmd = [sys.executable, "-X", "faulthandler", str(Path(__file__).resolve()), "--side", side, "--out", str(args.out),
            "--only", ",".join(args.only), "--time-limit", f"{limit:.0f}"]
     if args.quick:
         cmd.append("--quick")
@@ -460,6 +469,15 @@ def _child_env(side):
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             env[var] = str(CPU_CORES)
     return env
+
+
+def _signal_name(number):
+    import signal
+
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return "unknown"
 
 
 def _has_accelerator():
@@ -582,9 +600,11 @@ def parent(args):
         return subprocess.Popen(_child_cmd(args, side, limit), env=_child_env(side),
                                 preexec_fn=lambda: os.sched_setaffinity(0, pin))
 
+    codes = {}
+
     def wait(proc, side):
         try:
-            proc.wait(timeout=max(deadline - time.perf_counter(), 1.0))
+            codes[side] = proc.wait(timeout=max(deadline - time.perf_counter(), 1.0))
         except subprocess.TimeoutExpired:
             proc.kill()  # our own child; what it finished is in its JSON
             proc.wait()
@@ -612,7 +632,10 @@ def parent(args):
     acc, cpu = (load("acc") if has_acc else None), load("cpu")
     for side, res in (("acc", acc if has_acc else True), ("cpu", cpu)):
         if res is None:
-            print(f"the {side} side wrote no results", flush=True)
+            code = codes.get(side)
+            why = ("" if code is None else f": its process exited with code {code}" if code >= 0 else
+                   f": its process was killed by signal {-code} ({_signal_name(-code)})")
+            print(f"the {side} side wrote no results{why}", flush=True)
     report(args, acc, cpu, t_start)
 
 
