@@ -16,10 +16,11 @@ One call of the ``device`` tool: the script times, on JAX's default backend (a G
 
 every batch through :mod:`jaxskill.scale` over all devices the backend has (one code path). Each
 measurement: one warm-up call (compile, reported apart), then the median of the repeats, with
-``jax.block_until_ready``. The script then re-runs itself in a subprocess with ``JAX_PLATFORMS=cpu``
-pinned to 2 cores (CPU affinity, which sizes XLA's thread pools; BLAS threads 2; one XLA:CPU device
-per core, as the project's CPU paths run), with smaller largest batches; on a host with >= 4 cores and
-an accelerator that subprocess runs at the same time on its own 2 cores (``--sequential`` to wait).
+``jax.block_until_ready``. Each benchmark runs in a subprocess of its own (a crash, hang or overrun
+costs only that one). The CPU side is the same subprocesses with ``JAX_PLATFORMS=cpu``, pinned to 2
+cores (CPU affinity, which sizes XLA's thread pools; BLAS threads 2; one XLA:CPU device per core, as the
+project's CPU paths run), with smaller largest batches; on a host with >= 4 cores and an accelerator
+they run at the same time as the accelerator's, on their own 2 cores (``--sequential`` to wait).
 Without an accelerator only the CPU side runs.
 
 Budget: ``--time-limit`` seconds in all (default 540: one 10-minute device call, with room to start);
@@ -414,7 +415,8 @@ def run_side(args, side):
           f"cores {len(result['cores'])}; time limit {args.time_limit:.0f} s", flush=True)
 
     def save():
-        io.atomic_write(out / f"{side}.json", lambda tmp: Path(tmp).write_text(json.dumps(result, indent=1)))
+        # the parent merges each benchmark's part into DIR/<side>.json
+        io.atomic_write(out / f"{side}-part.json", lambda tmp: Path(tmp).write_text(json.dumps(result, indent=1)))
 
     for i, name in enumerate(names):
         left = clock.left()
@@ -447,14 +449,14 @@ def run_side(args, side):
 # the parent: accelerator side, the CPU subprocess, table, JSON, plot
 
 
-def _child_cmd(args, side, limit):
-    # -X faulthandler: a side that dies in native code (XLA, MuJoCo) prints where, instead of nothing
-    cmd = [sys.executable, "-X", "faulthandler", str(Path(__file__).resolve()), "--side", side, "--out", str(args.out),
-           "--only", ",".join(args.only), "--time-limit", f"{limit:.0f}"]
+def _child_cmd(args, side, name, limit):
+    # -X faulthandler: a child that dies in native code (XLA, MuJoCo) prints where, instead of nothing
+    cmd = [sys.executable, "-X", "faulthandler", str(Path(__file__).resolve()), "--side", side, "--out",
+           str(args.out), "--only", name, "--time-limit", f"{limit:.0f}"]
     if args.quick:
         cmd.append("--quick")
-    for name, sizes in args.batches.items():
-        cmd += ["--batches", f"{name}={','.join(map(str, sizes))}"]
+    for bench, sizes in args.batches.items():
+        cmd += ["--batches", f"{bench}={','.join(map(str, sizes))}"]
     if args.profile and args.main_side == side:
         cmd += ["--profile", str(args.profile)]
     return cmd
@@ -578,8 +580,14 @@ def plot(acc, cpu, path):
 
 
 def parent(args):
-    """Both sides run as child processes (the accelerator side too), so that a side that overruns its time
-    (a compilation cannot be interrupted) is killed at the limit and the report still comes out."""
+    """Every benchmark runs in a child process of its own (the accelerator's too), one after another on each
+    side, so that a benchmark that overruns its time (a compilation cannot be interrupted), crashes, or hangs
+    (XLA:CPU runtimes have lost a wake-up after a large sharded MJX run, 2026-12-19) costs only itself and
+    the report still comes out."""
+    import threading
+
+    from jaxskill import io
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -590,53 +598,69 @@ def parent(args):
     cpu_cores, acc_cores = cores[:CPU_CORES], (cores[CPU_CORES:] if concurrent else cores)
     print(f"backend {backend}; " + (f"the CPU side runs at the same time on cores {cpu_cores}" if concurrent
                                     else "the sides run in turn"), flush=True)
-    for stale in ("acc.json", "cpu.json"):
+    for stale in ("acc.json", "cpu.json", "acc-part.json", "cpu-part.json"):
         (out / stale).unlink(missing_ok=True)
     reserve = 25.0  # for the report and plot after the children
     deadline = t_start + args.time_limit - reserve
+    names = [n for n in BENCHES if n in args.only]
+    results = {}
 
-    def start(side, limit):
+    def side_chain(side, end):
+        """Run the side's benchmarks in turn until ``end`` (perf_counter s), merging each child's JSON."""
         pin = set(cpu_cores if side == "cpu" else acc_cores)
-        return subprocess.Popen(_child_cmd(args, side, limit), env=_child_env(side),
-                                preexec_fn=lambda: os.sched_setaffinity(0, pin))
+        header, merged = None, {"rows": [], "notes": [], "errors": {}, "seconds": {}}
+        for i, name in enumerate(names):
+            left = end - time.perf_counter()
+            note = None
+            if left < MIN_SECONDS[name]:
+                note = f"{name}: skipped ({left:.0f} s left, it needs ~{MIN_SECONDS[name]} s)"
+            else:
+                weight = sum(WEIGHT[n] for n in names[i:])
+                share = max(left * WEIGHT[name] / weight, MIN_SECONDS[name]) if i < len(names) - 1 else left
+                share = min(share, left)
+                part = out / f"{side}-part.json"
+                part.unlink(missing_ok=True)
+                proc = subprocess.Popen(_child_cmd(args, side, name, share), env=_child_env(side),
+                                        preexec_fn=lambda: os.sched_setaffinity(0, pin))
+                try:  # the child keeps to its share itself; the grace is for its start and a last compile
+                    code = proc.wait(timeout=max(min(share + 30.0, end - time.perf_counter()), 1.0))
+                except subprocess.TimeoutExpired:
+                    proc.kill()  # our own child; what it finished is in its JSON
+                    proc.wait()
+                    code = None
+                    note = f"{name}: stopped at its time limit ({share:.0f} s; e.g. a compilation overran)"
+                if code:
+                    note = f"{name}: its process " + (f"exited with code {code}" if code > 0 else
+                                                      f"was killed by signal {-code} ({_signal_name(-code)})")
+                if part.exists():
+                    got = json.loads(part.read_text())
+                    part.unlink()
+                    header = header or {k: v for k, v in got.items() if k not in merged}
+                    merged["rows"] += got["rows"]
+                    merged["notes"] += got["notes"]
+                    merged["errors"].update(got["errors"])
+                    merged["seconds"].update(got.get("seconds", {}))
+            if note:
+                print(f"[{side}] {note}", flush=True)
+                merged["notes"].append(note)
+            if header is not None:
+                io.atomic_write(out / f"{side}.json",
+                                lambda tmp, text=json.dumps({**header, **merged}, indent=1): Path(tmp).write_text(text))
+        if header is None:
+            print(f"the {side} side wrote no results", flush=True)
+        results[side] = None if header is None else {**header, **merged}
 
-    codes = {}
-
-    def wait(proc, side):
-        try:
-            codes[side] = proc.wait(timeout=max(deadline - time.perf_counter(), 1.0))
-        except subprocess.TimeoutExpired:
-            proc.kill()  # our own child; what it finished is in its JSON
-            proc.wait()
-            print(f"{side} side stopped at the time limit (a compilation overran); its finished benchmarks are kept",
-                  flush=True)
-
-    left = deadline - time.perf_counter()
     if concurrent:
-        procs = {"acc": start("acc", left - 10), "cpu": start("cpu", left - 10)}
-        for side, proc in procs.items():
-            wait(proc, side)
+        threads = [threading.Thread(target=side_chain, args=(side, deadline)) for side in ("acc", "cpu")]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
     else:
         if has_acc:
-            proc = start("acc", 0.6 * left)
-            deadline_acc, deadline = deadline, t_start + 0.6 * left + 30
-            wait(proc, "acc")
-            deadline = deadline_acc
-        proc = start("cpu", deadline - time.perf_counter() - 10)
-        wait(proc, "cpu")
-
-    def load(side):
-        path = out / f"{side}.json"
-        return json.loads(path.read_text()) if path.exists() else None
-
-    acc, cpu = (load("acc") if has_acc else None), load("cpu")
-    for side, res in (("acc", acc if has_acc else True), ("cpu", cpu)):
-        if res is None:
-            code = codes.get(side)
-            why = ("" if code is None else f": its process exited with code {code}" if code >= 0 else
-                   f": its process was killed by signal {-code} ({_signal_name(-code)})")
-            print(f"the {side} side wrote no results{why}", flush=True)
-    report(args, acc, cpu, t_start)
+            side_chain("acc", t_start + 0.6 * (deadline - t_start))
+        side_chain("cpu", deadline)
+    report(args, results.get("acc"), results.get("cpu"), t_start)
 
 
 def report(args, acc, cpu, t_start):
