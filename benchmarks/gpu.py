@@ -758,7 +758,8 @@ def main(argv=None):
         if args.side == "cpu":
             from jaxskill._platform import use_fast_cpu_flags
 
-            use_fast_cpu_flags(host_devices=len(os.sched_getaffinity(0)))  # one XLA:CPU device per core
+            # one XLA:CPU device per core; the network-only child keeps XLA's fusion emitters (faster there)
+            use_fast_cpu_flags(host_devices=len(os.sched_getaffinity(0)), mjx=args.only != ["pinn"])
         run_side(args, args.side)
         return 0
     parent(args)
