@@ -77,16 +77,6 @@ PD_KD = (40.0, 40.0, 30.0, 4.0, 4.0, 2.0)
 # timing
 
 
-class Clock:
-    """The run's deadline and each benchmark's share of it."""
-
-    def __init__(self, limit):
-        self.t0, self.limit = time.perf_counter(), float(limit)
-
-    def left(self):
-        return self.limit - (time.perf_counter() - self.t0)
-
-
 def measure(fn, repeats, until=math.inf):
     """(compile s = first call less the median, median s, all repeat times) of ``fn()``.
 
@@ -399,49 +389,33 @@ def bench_tune(cfg):
 
 
 def run_side(args, side):
-    """Run the selected benchmarks on this process's JAX backend; writes DIR/<side>.json as it goes."""
+    """Run one benchmark (the parent starts a child per benchmark) on this process's JAX backend, within
+    ``--time-limit`` seconds; writes DIR/<side>-part.json, which the parent merges into DIR/<side>.json."""
     import jax
 
     from jaxskill import io
 
-    clock = Clock(args.time_limit)
-    out = Path(args.out)
-    names = [n for n in BENCHES if n in args.only]
+    (name,) = args.only
     dev = jax.devices()[0]
     result = {"side": side, "backend": jax.default_backend(), "device_kind": dev.device_kind,
               "n_devices": len(jax.devices()), "jax": jax.__version__, "cores": sorted(os.sched_getaffinity(0)),
               "xla_flags": os.environ.get("XLA_FLAGS", ""), "rows": [], "notes": [], "errors": {}}
     print(f"[{side}] JAX {jax.__version__}, backend {result['backend']}: {len(jax.devices())} x {dev.device_kind}; "
-          f"cores {len(result['cores'])}; time limit {args.time_limit:.0f} s", flush=True)
-
-    def save():
-        # the parent merges each benchmark's part into DIR/<side>.json
-        io.atomic_write(out / f"{side}-part.json", lambda tmp: Path(tmp).write_text(json.dumps(result, indent=1)))
-
-    for i, name in enumerate(names):
-        left = clock.left()
-        if left < MIN_SECONDS[name]:
-            result["notes"].append(f"{name}: skipped ({left:.0f} s left, it needs ~{MIN_SECONDS[name]} s)")
-            result.setdefault("seconds", {})[name] = 0.0
-            print(f"  {result['notes'][-1]}", flush=True)
-            continue
-        # this benchmark's share: what is left over the benchmarks to come, weighted by what they need
-        weight = sum(WEIGHT[n] for n in names[i:])
-        share = max(left * WEIGHT[name] / weight, MIN_SECONDS[name]) if i < len(names) - 1 else left
-        acc, cpu, quick = SIZES[name]
-        batches = quick if args.quick else (cpu if side == "cpu" else args.batches.get(name, acc))
-        cfg = {"batches": batches, "repeats": 3 if args.quick else 5, "quick": args.quick, "notes": result["notes"],
-               "share_end": time.perf_counter() + share,
-               "profile": args.profile if (args.profile and name == "mjx" and side == args.main_side) else None}
-        t0 = time.perf_counter()
-        try:
-            result["rows"] += globals()[f"bench_{name}"](cfg)
-        except Exception as err:  # one failing benchmark must not cost the others
-            result["errors"][name] = f"{type(err).__name__}: {err}"
-            print(f"  {name}: FAILED {type(err).__name__}: {err}\n{traceback.format_exc()[-1500:]}", flush=True)
-        result.setdefault("seconds", {})[name] = time.perf_counter() - t0
-        save()
-    save()
+          f"cores {len(result['cores'])}; {name}, time limit {args.time_limit:.0f} s", flush=True)
+    acc, cpu, quick = SIZES[name]
+    batches = quick if args.quick else (cpu if side == "cpu" else args.batches.get(name, acc))
+    cfg = {"batches": batches, "repeats": 3 if args.quick else 5, "quick": args.quick, "notes": result["notes"],
+           "share_end": time.perf_counter() + args.time_limit,
+           "profile": args.profile if (args.profile and name == "mjx" and side == args.main_side) else None}
+    t0 = time.perf_counter()
+    try:
+        result["rows"] += globals()[f"bench_{name}"](cfg)
+    except Exception as err:  # reported in the table's notes, beside the other benchmarks' figures
+        result["errors"][name] = f"{type(err).__name__}: {err}"
+        print(f"  {name}: FAILED {type(err).__name__}: {err}\n{traceback.format_exc()[-1500:]}", flush=True)
+    result["seconds"] = {name: time.perf_counter() - t0}
+    text = json.dumps(result, indent=1)
+    io.atomic_write(Path(args.out) / f"{side}-part.json", lambda tmp: Path(tmp).write_text(text))
     return result
 
 
@@ -676,11 +650,6 @@ def report(args, acc, cpu, t_start):
     for res in (acc, cpu):
         if res is None:
             continue
-        done = {r["bench"] for r in res["rows"]} | set(res["errors"]) | set(res.get("seconds", {}))
-        for name in getattr(args, "only", BENCHES):
-            if name not in done:
-                res["notes"].append(f"{name}: did not finish (the side was stopped at the time limit, e.g. "
-                                    "during its compilation)")
         for note in res["notes"]:
             print(f"note ({res['side']}): {note}")
         for name, err in (res or {}).get("errors", {}).items():
