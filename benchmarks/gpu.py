@@ -403,7 +403,7 @@ def run_side(args, side):
     print(f"[{side}] JAX {jax.__version__}, backend {result['backend']}: {len(jax.devices())} x {dev.device_kind}; "
           f"cores {len(result['cores'])}; {name}, time limit {args.time_limit:.0f} s", flush=True)
     acc, cpu, quick = SIZES[name]
-    batches = quick if args.quick else (cpu if side == "cpu" else args.batches.get(name, acc))
+    batches = args.batches.get(name, quick if args.quick else (cpu if side == "cpu" else acc))
     cfg = {"batches": batches, "repeats": 3 if args.quick else 5, "quick": args.quick, "notes": result["notes"],
            "share_end": time.perf_counter() + args.time_limit,
            "profile": args.profile if (args.profile and name == "mjx" and side == args.main_side) else None}
@@ -429,8 +429,9 @@ def _child_cmd(args, side, name, limit):
            str(args.out), "--only", name, "--time-limit", f"{limit:.0f}"]
     if args.quick:
         cmd.append("--quick")
-    for bench, sizes in args.batches.items():
-        cmd += ["--batches", f"{bench}={','.join(map(str, sizes))}"]
+    if side == "acc":  # --batches is the accelerator side's sweep; the CPU side keeps its own sizes
+        for bench, sizes in args.batches.items():
+            cmd += ["--batches", f"{bench}={','.join(map(str, sizes))}"]
     if args.profile and args.main_side == side:
         cmd += ["--profile", str(args.profile)]
     return cmd
@@ -695,6 +696,8 @@ def main(argv=None):
                    help="only draw the scaling plot of DIR/results.json (a run on a host without matplotlib) "
                         "into --out")
     p.add_argument("--side", choices=("parent", "acc", "cpu"), default="parent", help=argparse.SUPPRESS)
+    # a child of the CPU side: this many XLA:CPU devices (default one per core of its affinity)
+    p.add_argument("--host-devices", type=int, default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.replot is not None:
         results = Path(args.replot) / "results.json"
@@ -728,7 +731,8 @@ def main(argv=None):
             from jaxskill._platform import use_fast_cpu_flags
 
             # one XLA:CPU device per core; the network-only child keeps XLA's fusion emitters (faster there)
-            use_fast_cpu_flags(host_devices=len(os.sched_getaffinity(0)), mjx=args.only != ["pinn"])
+            use_fast_cpu_flags(host_devices=args.host_devices or len(os.sched_getaffinity(0)),
+                               mjx=args.only != ["pinn"])
         run_side(args, args.side)
         return 0
     parent(args)
