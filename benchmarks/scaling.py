@@ -16,7 +16,7 @@ matplotlib is missing (``--replot DIR`` draws it from the JSON).
 With ``--cpu`` the devices are emulated on 2 cores, so the figures check the code path and the sharding
 overheads, not the speed of more hardware: k devices share the same 2 cores.
 
-    python benchmarks/scaling.py                     # every GPU the host has
+    python benchmarks/scaling.py                     # every GPU the host has (none: as --cpu)
     python benchmarks/scaling.py --devices 4 --cpu --out runs/scaling_cpu
     python benchmarks/scaling.py --replot runs/scaling --out runs/scaling_plot
 """
@@ -189,7 +189,7 @@ def main(argv=None):
         p.error(f"--only: expected a subset of {list(BENCHES)}, got {args.only!r}")
     if set(modes) - {"strong", "weak"} or not modes:
         p.error(f"--modes: expected strong, weak or both, got {args.modes!r}")
-    sizes = {b: SIZES[b][1 if args.cpu else 0] for b in BENCHES}
+    given = {}
     for item in args.batch:
         name, _, vals = item.partition("=")
         try:
@@ -198,13 +198,17 @@ def main(argv=None):
             p.error(f"--batch: expected NAME=STRONG,WEAK with two integers, got {item!r}")
         if name not in BENCHES or min(strong, weak) < 1:
             p.error(f"--batch: expected NAME in {list(BENCHES)} and batches >= 1, got {item!r}")
-        sizes[name] = (strong, weak)
-    n = args.devices if args.devices is not None else (4 if args.cpu else gpu_count())
-    if n < 1:
-        p.error("no GPU found: pass --cpu to emulate devices on the CPU, or run on a GPU host"
-                if args.devices is None else f"--devices must be >= 1, got {n}")
+        given[name] = (strong, weak)
+    if args.devices is not None and args.devices < 1:
+        p.error(f"--devices must be >= 1, got {args.devices}")
+    gpus = 0 if args.cpu else gpu_count()
+    if not args.cpu and gpus == 0:
+        print("no GPU found: emulating the devices on 2 CPU cores (as --cpu)", flush=True)
+        args.cpu = True
+    n = args.devices if args.devices is not None else (4 if args.cpu else gpus)
     if args.time_limit <= 0:
         p.error(f"--time-limit must be positive, got {args.time_limit}")
+    sizes = {b: given.get(b, SIZES[b][1 if args.cpu else 0]) for b in BENCHES}
 
     from jaxskill import io
 
@@ -217,9 +221,11 @@ def main(argv=None):
     print(f"{len(runs)} points: {', '.join(benches)} x {', '.join(modes)} x devices {device_counts(n)}", flush=True)
     for i, (bench, mode, k) in enumerate(runs):
         left = t_start + args.time_limit - 15.0 - time.perf_counter()
-        share = left / (len(runs) - i)
+        # an even share of what is left, but enough for a compilation: the points run in order, so a
+        # baseline (k = 1) is never skipped for a later point
+        share = max(left / (len(runs) - i), min(left, gpu.MIN_SECONDS[bench] / 2))
         batch = sizes[bench][0] if mode == "strong" else sizes[bench][1] * k
-        if share < gpu.MIN_SECONDS[bench] / 2:
+        if left < gpu.MIN_SECONDS[bench] / 2:
             summary["notes"].append(f"{bench} {mode} k={k}: skipped ({left:.0f} s left for {len(runs) - i} points)")
             print(summary["notes"][-1], flush=True)
             continue
