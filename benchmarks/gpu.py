@@ -98,16 +98,22 @@ def measure(fn, repeats, until=math.inf):
     return max(first - med, 0.0), med, times
 
 
+ON_ROW = None  # set by run_side: called with each measured row, to save it at once
+
+
 def sweep(name, batches, make, unit, work_of, repeats, share_end, notes):
     """Measure ``make(batch)`` (a zero-argument function) over the batches while they fit the share.
 
     Returns rows; a batch whose compilation and two calls would not fit before ``share_end`` (perf_counter
     seconds) is skipped with a note, and so are all larger ones. A call's time is extrapolated from the last
-    batch with the growth exponent of the last two (a GPU's time barely grows until it saturates; with one
-    batch measured, linear growth is assumed)."""
+    batch with the growth exponent of the last two. With one batch measured there is no growth to go on, and
+    the next batch is tried if the last one's compile and two calls fit (a GPU's time barely grows until it
+    saturates: the population's 10 s trial takes ~1 s at batch 1 and at 4096 on an H200, so assuming linear
+    growth skipped every larger batch on 2026-12-19 and 12-20). A batch that then overruns is killed by the
+    parent; the rows before it are kept, since every row is saved as it comes (``ON_ROW``)."""
     rows = []
     last = None
-    exponent = 1.0
+    exponent = 0.0
     for b in batches:
         now = time.perf_counter()
         if last is not None:
@@ -132,6 +138,8 @@ def sweep(name, batches, make, unit, work_of, repeats, share_end, notes):
                      "compile_s": compile_s, "throughput": work / med, "times_s": times})
         print(f"  {name:10s} batch {b:6d}: {med * 1e3:10.3f} ms  {work / med:10.4g} {unit}  "
               f"(compile {compile_s:.1f} s)", flush=True)
+        if ON_ROW is not None:
+            ON_ROW(rows[-1])
         if last is not None and b > last[0]:
             exponent = min(max(math.log(med / last[2]) / math.log(b / last[0]), 0.0), 1.0)
         last = (b, compile_s, med)
@@ -407,6 +415,16 @@ def run_side(args, side):
     cfg = {"batches": batches, "repeats": 3 if args.quick else 5, "quick": args.quick, "notes": result["notes"],
            "share_end": time.perf_counter() + args.time_limit,
            "profile": args.profile if (args.profile and name == "mjx" and side == args.main_side) else None}
+    part = Path(args.out) / f"{side}-part.json"
+    measured = []
+
+    def save_row(row):  # a child killed at its time limit keeps what it measured
+        measured.append(row)
+        text = json.dumps({**result, "rows": measured}, indent=1)
+        io.atomic_write(part, lambda tmp: Path(tmp).write_text(text))
+
+    global ON_ROW
+    ON_ROW = save_row
     t0 = time.perf_counter()
     try:
         result["rows"] += globals()[f"bench_{name}"](cfg)
@@ -415,7 +433,7 @@ def run_side(args, side):
         print(f"  {name}: FAILED {type(err).__name__}: {err}\n{traceback.format_exc()[-1500:]}", flush=True)
     result["seconds"] = {name: time.perf_counter() - t0}
     text = json.dumps(result, indent=1)
-    io.atomic_write(Path(args.out) / f"{side}-part.json", lambda tmp: Path(tmp).write_text(text))
+    io.atomic_write(part, lambda tmp: Path(tmp).write_text(text))
     return result
 
 

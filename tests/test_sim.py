@@ -185,6 +185,8 @@ def test_band_bad_input(band_skill):
 # --------------------------------------------------------------------------- pushing (seed 001)
 
 
+# seed 001's Table 1 end to end (~50 s): slow suite; the pushing scene itself is built in test_render
+@pytest.mark.slow
 def test_pushing_conditions():
     """Condition 1 pushes both objects, condition 2 fails the button, condition 3 pushes with more force
     variance across scene variations (seed 001 Table 1, Fig. 8), using a demonstration's k and F."""
@@ -249,6 +251,8 @@ def test_rig_position_protocol_identifies_the_coupled_human(subject):
     np.testing.assert_allclose(res.B, b_true, rtol=0.10)
 
 
+# ~50 s: slow suite; identify_coupled is checked in test_identify, the rig by the position protocol above
+@pytest.mark.slow
 def test_rig_force_protocol_identifies_the_coupled_human(subject):
     """8 N pulses through the iiwa's near-zero Cartesian impedance. The hand moves off the pushed axis,
     so the per-axis K lands between 1 / (K^-1)_ii (free off-axes) and K_ii (the arm's inertia partly
