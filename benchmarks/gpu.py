@@ -475,15 +475,16 @@ def _signal_name(number):
         return "unknown"
 
 
-def _has_accelerator():
-    """Whether JAX sees a GPU/TPU, asked in a throwaway process (this one must not start JAX yet)."""
-    code = "import jax; print(jax.default_backend())"
+def accelerator():
+    """(JAX's default backend, its device count), asked in a throwaway process (the caller must not start
+    JAX: its children choose their platform and devices); ("cpu", 0) if that fails."""
+    code = "import jax; print(jax.default_backend(), jax.device_count())"
     try:
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
-        backend = out.stdout.strip().splitlines()[-1] if out.stdout.strip() else "cpu"
-    except (subprocess.TimeoutExpired, IndexError):
-        backend = "cpu"
-    return backend != "cpu", backend
+        backend, count = out.stdout.strip().splitlines()[-1].split()
+        return backend, int(count)
+    except (subprocess.TimeoutExpired, IndexError, ValueError):
+        return "cpu", 0
 
 
 def _git_commit():
@@ -584,7 +585,8 @@ def parent(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    has_acc, backend = _has_accelerator()
+    backend, _ = accelerator()
+    has_acc = backend != "cpu"
     args.main_side = "acc" if has_acc else "cpu"
     cores = sorted(os.sched_getaffinity(0))
     concurrent = has_acc and len(cores) >= 2 * CPU_CORES and not args.sequential

@@ -56,16 +56,6 @@ def device_counts(n: int) -> list[int]:
     return counts + [n]
 
 
-def gpu_count() -> int:
-    """GPUs JAX sees, asked in a throwaway process (this one must not start JAX: the children choose)."""
-    code = "import jax; print(sum(d.platform == 'gpu' for d in jax.devices()))"
-    try:
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
-        return int(out.stdout.strip().splitlines()[-1])
-    except (subprocess.TimeoutExpired, IndexError, ValueError):
-        return 0
-
-
 def measure_point(args, bench, k, batch, limit, workdir):
     """One child of gpu.py: ``bench`` at ``batch`` with ``k`` devices; returns its row or a note."""
     side = "cpu" if args.cpu else "acc"
@@ -82,11 +72,11 @@ def measure_point(args, bench, k, batch, limit, workdir):
     part.unlink(missing_ok=True)
     proc = subprocess.Popen(cmd, env=env, preexec_fn=(lambda: os.sched_setaffinity(0, pin)) if pin else None)
     try:
-        code = proc.wait(timeout=limit + 30.0)
+        status = f"exit code {proc.wait(timeout=limit + 30.0)}"
     except subprocess.TimeoutExpired:
-        proc.kill()
+        proc.kill()  # the child saves its row as soon as it is measured: read what it left
         proc.wait()
-        return None, f"{bench} k={k} batch {batch}: stopped at its time limit ({limit:.0f} s)"
+        status = f"stopped at its time limit ({limit:.0f} s)"
     got = json.loads(part.read_text()) if part.exists() else None
     rows = (got or {}).get("rows", [])
     if rows:
@@ -94,7 +84,7 @@ def measure_point(args, bench, k, batch, limit, workdir):
         row["n_devices"], row["device_kind"] = got["n_devices"], got["device_kind"]
         return row, None
     why = "; ".join((got or {}).get("notes", []) + list((got or {}).get("errors", {}).values()))
-    return None, f"{bench} k={k} batch {batch}: no figure ({why or f'exit code {code}'})"
+    return None, f"{bench} k={k} batch {batch}: no figure ({why or status})"
 
 
 def efficiencies(points):
@@ -201,7 +191,8 @@ def main(argv=None):
         given[name] = (strong, weak)
     if args.devices is not None and args.devices < 1:
         p.error(f"--devices must be >= 1, got {args.devices}")
-    gpus = 0 if args.cpu else gpu_count()
+    backend, count = ("cpu", 0) if args.cpu else gpu.accelerator()
+    gpus = count if backend == "gpu" else 0
     if not args.cpu and gpus == 0:
         print("no GPU found: emulating the devices on 2 CPU cores (as --cpu)", flush=True)
         args.cpu = True
