@@ -416,12 +416,16 @@ def run_side(args, side):
            "share_end": time.perf_counter() + args.time_limit,
            "profile": args.profile if (args.profile and name == "mjx" and side == args.main_side) else None}
     part = Path(args.out) / f"{side}-part.json"
+
+    def save(rows):
+        text = json.dumps({**result, "rows": rows}, indent=1)
+        io.atomic_write(part, lambda tmp: Path(tmp).write_text(text))
+
     measured = []
 
     def save_row(row):  # a child killed at its time limit keeps what it measured
         measured.append(row)
-        text = json.dumps({**result, "rows": measured}, indent=1)
-        io.atomic_write(part, lambda tmp: Path(tmp).write_text(text))
+        save(measured)
 
     global ON_ROW
     ON_ROW = save_row
@@ -432,8 +436,7 @@ def run_side(args, side):
         result["errors"][name] = f"{type(err).__name__}: {err}"
         print(f"  {name}: FAILED {type(err).__name__}: {err}\n{traceback.format_exc()[-1500:]}", flush=True)
     result["seconds"] = {name: time.perf_counter() - t0}
-    text = json.dumps(result, indent=1)
-    io.atomic_write(part, lambda tmp: Path(tmp).write_text(text))
+    save(result["rows"])
     return result
 
 
@@ -464,6 +467,28 @@ def _child_env(side):
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             env[var] = str(CPU_CORES)
     return env
+
+
+def run_child(cmd, env, pin, part, timeout):
+    """Run one child benchmark process (pinned to the cores ``pin``, if given) and read the JSON it leaves
+    at ``part`` (it saves each row as it is measured, so a killed child keeps what it finished).
+
+    Returns (that JSON or None, None or why the child did not end cleanly: "timeout" or its exit)."""
+    part.unlink(missing_ok=True)
+    proc = subprocess.Popen(cmd, env=env, preexec_fn=(lambda: os.sched_setaffinity(0, pin)) if pin else None)
+    why = None
+    try:
+        code = proc.wait(timeout=timeout)
+        if code:
+            why = "its process " + (f"exited with code {code}" if code > 0 else
+                                    f"was killed by signal {-code} ({_signal_name(-code)})")
+    except subprocess.TimeoutExpired:
+        proc.kill()  # our own child
+        proc.wait()
+        why = "timeout"
+    got = json.loads(part.read_text()) if part.exists() else None
+    part.unlink(missing_ok=True)
+    return got, why
 
 
 def _signal_name(number):
@@ -614,22 +639,13 @@ def parent(args):
                 share = max(left * WEIGHT[name] / weight, MIN_SECONDS[name]) if i < len(names) - 1 else left
                 share = min(share, left)
                 part = out / f"{side}-part.json"
-                part.unlink(missing_ok=True)
-                proc = subprocess.Popen(_child_cmd(args, side, name, share), env=_child_env(side),
-                                        preexec_fn=lambda: os.sched_setaffinity(0, pin))
-                try:  # the child keeps to its share itself; the grace is for its start and a last compile
-                    code = proc.wait(timeout=max(min(share + 30.0, end - time.perf_counter()), 1.0))
-                except subprocess.TimeoutExpired:
-                    proc.kill()  # our own child; what it finished is in its JSON
-                    proc.wait()
-                    code = None
-                    note = f"{name}: stopped at its time limit ({share:.0f} s; e.g. a compilation overran)"
-                if code:
-                    note = f"{name}: its process " + (f"exited with code {code}" if code > 0 else
-                                                      f"was killed by signal {-code} ({_signal_name(-code)})")
-                if part.exists():
-                    got = json.loads(part.read_text())
-                    part.unlink()
+                # the child keeps to its share itself; the grace is for its start and a last compile
+                got, why = run_child(_child_cmd(args, side, name, share), _child_env(side), pin, part,
+                                     max(min(share + 30.0, end - time.perf_counter()), 1.0))
+                if why:
+                    note = f"{name}: " + (f"stopped at its time limit ({share:.0f} s; e.g. a compilation overran)"
+                                          if why == "timeout" else why)
+                if got is not None:
                     header = header or {k: v for k, v in got.items() if k not in merged}
                     merged["rows"] += got["rows"]
                     merged["notes"] += got["notes"]

@@ -27,7 +27,6 @@ import argparse
 import datetime
 import json
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -68,23 +67,15 @@ def measure_point(args, bench, k, batch, limit, workdir):
         pin = set(sorted(os.sched_getaffinity(0))[: gpu.CPU_CORES])
     else:
         env["CUDA_VISIBLE_DEVICES"] = ",".join(str(i) for i in range(k))
-    part = Path(workdir) / f"{side}-part.json"
-    part.unlink(missing_ok=True)
-    proc = subprocess.Popen(cmd, env=env, preexec_fn=(lambda: os.sched_setaffinity(0, pin)) if pin else None)
-    try:
-        status = f"exit code {proc.wait(timeout=limit + 30.0)}"
-    except subprocess.TimeoutExpired:
-        proc.kill()  # the child saves its row as soon as it is measured: read what it left
-        proc.wait()
-        status = f"stopped at its time limit ({limit:.0f} s)"
-    got = json.loads(part.read_text()) if part.exists() else None
+    got, why = gpu.run_child(cmd, env, pin, Path(workdir) / f"{side}-part.json", limit + 30.0)
+    status = f"stopped at its time limit ({limit:.0f} s)" if why == "timeout" else (why or "no rows")
     rows = (got or {}).get("rows", [])
     if rows:
         row = rows[0]
         row["n_devices"], row["device_kind"] = got["n_devices"], got["device_kind"]
         return row, None
-    why = "; ".join((got or {}).get("notes", []) + list((got or {}).get("errors", {}).values()))
-    return None, f"{bench} k={k} batch {batch}: no figure ({why or status})"
+    said = "; ".join((got or {}).get("notes", []) + list((got or {}).get("errors", {}).values()))
+    return None, f"{bench} k={k} batch {batch}: no figure ({said or status})"
 
 
 def efficiencies(points):
