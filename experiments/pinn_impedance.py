@@ -323,6 +323,9 @@ def main(argv=None):
     parser.add_argument("--windows-on-cpu", action="store_true",
                         help="make the windows on the CPU even where there is a GPU (with --jobs > 1)")
     parser.add_argument("--checkpoint-every", type=int, default=5, help="epochs between checkpoints")
+    parser.add_argument("--report", action="store_true",
+                        help="print the tables from OUT/results (a finished, interrupted or copied run); trains "
+                             "nothing and makes no windows")
     parser.add_argument("--windows-worker", nargs=3, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -337,6 +340,13 @@ def main(argv=None):
         first, stop, path = args.windows_worker
         _make_windows(args, int(first), int(stop), Path(path))
         return None
+    if args.report:
+        results = _read_results(args.out)
+        if not results:
+            raise SystemExit(f"--report: no results in {args.out / 'results'} (expected <name>.json files).")
+        print(f"{len(results)} configurations from {args.out / 'results'}: {', '.join(results)}")
+        print(tables(results, args))
+        return {"results": results}
     t0 = time.perf_counter()
     results, info = run(args)
     if args.worker:

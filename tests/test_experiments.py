@@ -100,6 +100,14 @@ def test_pinn_impedance_quick(tmp_path):
     # a second run finds every configuration done and only re-tabulates
     again = _load("pinn_impedance").main(["--quick", "--no-ablation", "--out", str(tmp_path)])
     assert again["results"].keys() == res["results"].keys()
+    # --report tabulates the saved results alone (a run copied back from another machine)
+    report = _load("pinn_impedance").main(["--report", "--quick", "--no-ablation", "--out", str(tmp_path)])
+    assert report["results"] == saved
+
+
+def test_pinn_impedance_report_needs_results(tmp_path):
+    with pytest.raises(SystemExit, match="no results in"):
+        _load("pinn_impedance").main(["--report", "--out", str(tmp_path)])
 
 
 @pytest.mark.slow
