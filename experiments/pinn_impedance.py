@@ -296,6 +296,7 @@ def tables(results, args):
                     else f"mlp-{'+'.join(groups)}-{args.targets[0]}")
             lines.append(_row(f"paper {' + '.join(groups)}", paper))
             if name in results:
+                lines.append(_row("  ours, held-out windows", _ours(results[name], "held_out_windows")))
                 lines.append(_row("  ours, held-out subjects", _ours(results[name], "held_out_subjects")))
     return "\n".join(lines)
 
