@@ -4,7 +4,8 @@ Windows of a small synthetic population by ``experiments/pinn_impedance.py``'s `
 and 3, 3 + 2 static and 2 dynamic trials per subject), its split (80/10/10 of the training subjects' windows,
 further subjects held out), one TCN-PINN per (configuration, seed). Configurations: ``lam`` for each weight of
 ``--lams`` (eq. 8 on M, D and K) and ``lam-MK`` for each of ``--mk-lams`` (eq. 8 trains M and K only,
-``TrainConfig(physics_params=("M", "K"))``). Prints one row per network and a summary table; ``--out`` keeps
+``TrainConfig(physics_params=("M", "K"))``) and ``lam-row`` for each of ``--row-lams`` (the row form of eq. 8,
+``TrainConfig(physics="row")``). Prints one row per network and a summary table; ``--out`` keeps
 the windows (reused on a rerun) and ``sweep.json``.
 
     PYTHONPATH=. python benchmarks/pinn_lambda_sweep.py [--subjects 4] [--test-subjects 2] [--epochs 30] [--seeds 3]
@@ -30,6 +31,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=3, help="networks per configuration (seeds 0 .. N-1)")
     p.add_argument("--lams", default="0,0.05,0.4", help="physics weights with eq. 8 on M, D, K")
     p.add_argument("--mk-lams", default="0.4", help="physics weights with eq. 8 on M and K only ('' for none)")
+    p.add_argument("--row-lams", default="", help="physics weights with the row form of eq. 8 ('' for none)")
     p.add_argument("--out", default="runs/pinn_lambda_sweep", help="output folder")
     a = p.parse_args(argv)
 
@@ -45,12 +47,16 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     sets = exp.splits(exp.build_windows(spec, out), a.subjects, 0)
     print("windows (train / val / held-out windows / held-out subjects):", [len(s) for s in sets], flush=True)
-    configs = [(f"{lam:g}", lam, ("M", "D", "K")) for lam in map(float, a.lams.split(",") if a.lams else [])]
-    configs += [(f"{lam:g}-MK", lam, ("M", "K")) for lam in map(float, a.mk_lams.split(",") if a.mk_lams else [])]
+    def weights(text):
+        return [float(v) for v in text.split(",")] if text else []
+
+    configs = [(f"{lam:g}", lam, ("M", "D", "K"), "axis") for lam in weights(a.lams)]
+    configs += [(f"{lam:g}-MK", lam, ("M", "K"), "axis") for lam in weights(a.mk_lams)]
+    configs += [(f"{lam:g}-row", lam, ("M", "D", "K"), "row") for lam in weights(a.row_lams)]
     results = {}
-    for name, lam, params in configs:
+    for name, lam, params, physics in configs:
         for seed in range(a.seeds):
-            cfg = training.TrainConfig(kind="pinn", lam_max=lam, physics_params=params, targets="true",
+            cfg = training.TrainConfig(kind="pinn", lam_max=lam, physics_params=params, physics=physics, targets="true",
                                        max_epochs=a.epochs, patience=a.epochs, warmup_epochs=max(1, a.epochs // 10),
                                        seed=seed)
             t0 = time.perf_counter()

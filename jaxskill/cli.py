@@ -365,7 +365,7 @@ def _train_pinn(args) -> int:
     cfg = training.TrainConfig(kind=args.kind, lam_max=args.lam if args.kind == "pinn" else 0.0,
                                targets=args.targets, max_epochs=args.epochs, patience=args.patience,
                                warmup_epochs=min(30, max(1, args.epochs // 10)), batch_size=args.batch_size,
-                               seed=args.seed)
+                               seed=args.seed, physics=args.physics)
     res = training.fit(train, val, cfg, checkpoint_dir=out / "checkpoints")
     m, _ = training.evaluate(res.model, res.state, res.norm, test, cfg.targets)
     scores = {"mae": np.asarray(m.mae).tolist(), "nmae": np.asarray(m.nmae).tolist(), "r2": np.asarray(m.r2).tolist()}
@@ -714,6 +714,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a small protocol (2 poses x 5 trials + 2 dynamic per subject) instead of seed 003's")
     t.add_argument("--kind", choices=["pinn", "mlp"], default="pinn", help="TCN-PINN (37 inputs) or TCN-MLP (25)")
     t.add_argument("--lam", type=float, default=0.4, help="final physics-loss weight lambda (eq. 6); pinn only")
+    t.add_argument("--physics", choices=["axis", "row"], default="axis",
+                   help="eq. 8 along the pulse axis (seed 003) or its row form from the 3-D motion (the one that beat "
+                        "lambda = 0 at full size on true targets; benchmarks/NOTES.md); pinn only")
     t.add_argument("--targets", choices=["true", "ols"], default="true",
                    help="train on the true impedance or on the per-window OLS estimates")
     t.add_argument("--no-dynamic", dest="dynamic", action="store_false", help="static trials only")

@@ -234,11 +234,14 @@ def test_train_pinn_command_writes_a_resumable_estimator(windows, tmp_path, caps
     from jaxskill import cli
 
     path = D.save(windows, tmp_path / "w.npz")
-    argv = ["train-pinn", str(tmp_path / "run"), "--windows", str(path), "--epochs", "2", "--batch-size", "16"]
+    # (the row form of eq. 8, the one that beat lambda = 0 at full size; the axis form is the other tests')
+    argv = ["train-pinn", str(tmp_path / "run"), "--windows", str(path), "--epochs", "2", "--batch-size", "16",
+            "--physics", "row"]
     assert cli.main(argv) == 0
     first = (tmp_path / "run" / "metrics.json").read_text()
     model, state, norm, meta = T.load_estimator(tmp_path / "run" / "estimator")
     assert meta["architecture"] == "TCNPINN" and meta["config"]["max_epochs"] == 2
+    assert meta["config"]["physics"] == "row"
     assert (tmp_path / "run" / "loss_curves.png").stat().st_size > 10_000
     assert "held-out windows" in capsys.readouterr().out
     # the same command again finds the finished run in its checkpoints and trains no further
