@@ -15,6 +15,7 @@ size. With --jobs N, N worker processes make the windows (subjects shared out), 
 configurations at once.
 
     python experiments/pinn_impedance.py [--quick] [--subjects N] [--test-subjects M] [--jobs N] [--out DIR]
+    python experiments/pinn_impedance.py --report --out DIR   # the tables of DIR/results (e.g. copied from a GPU)
 
 The thesis's own regime (one subject, OLS targets; benchmarks/NOTES.md has three seeds of it):
 
