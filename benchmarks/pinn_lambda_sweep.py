@@ -23,6 +23,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "experiments")]
 
 
+def _weights(text: str) -> list[float]:
+    """'0,0.4' -> [0.0, 0.4]; '' -> [] (no configuration of that kind)."""
+    return [float(v) for v in text.split(",")] if text else []
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--subjects", type=int, default=4, help="training subjects")
@@ -47,12 +52,9 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     sets = exp.splits(exp.build_windows(spec, out), a.subjects, 0)
     print("windows (train / val / held-out windows / held-out subjects):", [len(s) for s in sets], flush=True)
-    def weights(text):
-        return [float(v) for v in text.split(",")] if text else []
-
-    configs = [(f"{lam:g}", lam, ("M", "D", "K"), "axis") for lam in weights(a.lams)]
-    configs += [(f"{lam:g}-MK", lam, ("M", "K"), "axis") for lam in weights(a.mk_lams)]
-    configs += [(f"{lam:g}-row", lam, ("M", "D", "K"), "row") for lam in weights(a.row_lams)]
+    configs = [(f"{lam:g}", lam, ("M", "D", "K"), "axis") for lam in _weights(a.lams)]
+    configs += [(f"{lam:g}-MK", lam, ("M", "K"), "axis") for lam in _weights(a.mk_lams)]
+    configs += [(f"{lam:g}-row", lam, ("M", "D", "K"), "row") for lam in _weights(a.row_lams)]
     results = {}
     for name, lam, params, physics in configs:
         for seed in range(a.seeds):
