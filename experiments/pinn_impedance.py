@@ -173,8 +173,8 @@ def train_one(args, name, cfg, data, sets, out: Path):
               "seconds": res.seconds, "n_train": len(train), "device": str(jax.devices()[0]),
               "held_out_windows": _metrics_dict(m_win), "held_out_subjects": _metrics_dict(m_sub),
               "history": res.history}
-    if name == f"pinn-all-{args.targets[0]}":
-        training.save_estimator(out / "estimator", res, cfg, {"results": result["held_out_subjects"]})
+    if name == args.estimator:
+        training.save_estimator(out / "estimator", res, cfg, {"name": name, "results": result["held_out_subjects"]})
     path = out / "results" / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(result, indent=1)))
@@ -189,7 +189,7 @@ def _common_args(args):
     return [sys.executable, str(Path(__file__).resolve()), "--out", str(args.out), "--subjects", str(args.subjects),
             "--test-subjects", str(args.test_subjects), "--epochs", str(args.epochs), "--patience",
             str(args.patience), "--seed", str(args.seed), "--checkpoint-every", str(args.checkpoint_every),
-            "--targets", *args.targets, *(["--quick"] if args.quick else []),
+            "--targets", *args.targets, "--estimator", args.estimator, *(["--quick"] if args.quick else []),
             *(["--no-ablation"] if args.no_ablation else [])]
 
 
@@ -226,15 +226,17 @@ def run(args):
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    ws = build_windows(args, out)
-    sets = splits(ws, args.subjects, args.seed)
     train_kw = dict(max_epochs=args.epochs, patience=args.patience, warmup_epochs=args.warmup, seed=args.seed)
     configs = configurations(args.targets, not args.no_ablation, extras=not args.quick, **train_kw)
+    if args.estimator not in configs:
+        raise SystemExit(f"--estimator {args.estimator}: not a configuration of this run; known: {list(configs)}")
     if args.configs:
         unknown = sorted(set(args.configs) - set(configs))
         if unknown:
             raise SystemExit(f"unknown configuration(s) {unknown}; known: {list(configs)}")
         configs = {k: v for k, v in configs.items() if k in args.configs}
+    ws = build_windows(args, out)
+    sets = splits(ws, args.subjects, args.seed)
     todo = [name for name in configs if name not in _read_results(out)]
     if args.jobs > 1 and len(todo) > 1:
         # one process per configuration, several at once: the small networks leave a GPU (or the cores) idle
@@ -256,7 +258,7 @@ def run(args):
         held = sets[3]
         pred = training.predict(model, state, norm, held.x)
         plot.parity(pred, held.targets(meta["config"]["targets"]),
-                    title="TCN-PINN (lambda > 0), static + dynamic, held-out subjects", path=out / "parity_pinn.png")
+                    title=f"{meta.get('name', args.estimator)}, held-out subjects", path=out / "parity_pinn.png")
     train, val, test_windows, test_subjects = sets
     info = {"windows": len(ws), "qc_passed": int(ws.qc.sum()), "train": len(train), "val": len(val),
             "held_out_windows": len(test_windows), "held_out_subject_windows": len(test_subjects),
@@ -328,6 +330,9 @@ def main(argv=None):
     parser.add_argument("--report", action="store_true",
                         help="print the tables from OUT/results (a finished, interrupted or copied run); trains "
                              "nothing and makes no windows")
+    parser.add_argument("--estimator", default=None, metavar="NAME",
+                        help="the configuration whose trained network is saved as OUT/estimator, loadable with "
+                             "jaxskill.pinn.load_estimator (default pinn-all-<first target>)")
     parser.add_argument("--windows-worker", nargs=3, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -336,6 +341,7 @@ def main(argv=None):
     args.epochs = args.epochs or (6 if args.quick else 300)
     args.warmup = max(1, args.epochs // 10) if args.quick else 30
     args.targets = args.targets or (["true"] if args.quick else ["true", "ols"])
+    args.estimator = args.estimator or f"pinn-all-{args.targets[0]}"
     from jaxskill.io import atomic_write
 
     if args.windows_worker:

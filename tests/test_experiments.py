@@ -131,3 +131,9 @@ def test_water_lifting_quick(tmp_path):
 
     with Image.open(tmp_path / "lifting.gif") as gif:
         assert gif.n_frames == sim["animation"]["frames"] >= 20
+
+
+def test_pinn_impedance_estimator_must_be_a_configuration(tmp_path):
+    with pytest.raises(SystemExit, match="--estimator pinn-all-nope: not a configuration"):
+        _load("pinn_impedance").main(["--quick", "--estimator", "pinn-all-nope", "--out", str(tmp_path)])
+    assert not (tmp_path / "windows.npz").exists()  # refused before any window is made
