@@ -472,7 +472,9 @@ def load_pretrained(name: str = "tcn_pinn", *, directory=None):
 
     ``name``: a folder of ``checkpoints/`` in the repository (``"tcn_pinn"``: TCN-PINN, lambda = 0.4, trained on
     the true parameters of static + dynamic windows of the synthetic population; its metadata records the
-    training set and its held-out-subject metrics); ``directory``: load from there instead.
+    training set and its held-out-subject metrics; ``"tcn_pinn_row"``: the same with the row form of eq. 8,
+    ``TrainConfig(physics="row")``, which transfers better to new subjects); ``directory``: load from there
+    instead.
 
         model, state, norm, meta = jaxskill.pinn.load_pretrained()
         mdk = jaxskill.pinn.predict(model, state, norm, windows)   # (N, 3) [M, D, K] for (N, 49, 37) windows
