@@ -149,6 +149,7 @@ def test_band_reproduces_seed000_pattern_over_64_variations(band_skill):
     assert e[1] > 1.5 * e[0] and e[2] < 0.7 * e[1]
 
 
+@pytest.mark.slow  # ~90 s on 2 cores, 51 s of it compiling the gradient of the 2501-step MJX rollout
 def test_band_gradients_match_finite_differences(band_skill):
     """d margin / d stiffness scale and d margin / d DMP stiffness weights vs central differences."""
     g, model, path, arm, d0 = band_skill
