@@ -342,6 +342,48 @@ def warm_up(name, side, steps, budget_s=None):
     return first
 
 
+def machine_probe(torch, reps: int = 200) -> dict:
+    """How fast the machine is right now, for reading the ratio: the median GFLOP/s of a float32
+    (3136, 384) x (384, 128) product (the shape of one of the step's convolutions as a matmul over its three
+    taps) in JAX and in torch, and the GB/s of copying 64 MiB in numpy. The machines here are shared, and the
+    ratio moves with their state (benchmarks/NOTES.md), so every run records it next to the ratio."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    flop = 2.0 * 3136 * 384 * 128
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((3136, 384), np.float32), rng.standard_normal((384, 128), np.float32)
+
+    def median_s(fn):
+        fn()
+        times = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return statistics.median(times)
+
+    out = {}
+    ja, jb = jnp.asarray(a), jnp.asarray(b)
+    dot = jax.jit(jnp.dot)
+    out["jax_matmul_gflops"] = flop / median_s(lambda: dot(ja, jb).block_until_ready()) / 1e9
+    if torch is not None:
+        ta, tb = torch.from_numpy(a), torch.from_numpy(b)
+        out["torch_matmul_gflops"] = flop / median_s(lambda: torch.mm(ta, tb)) / 1e9
+    src = np.ones(16 * 2**20, np.float32)
+    dst = np.empty_like(src)
+    out["copy_gbs"] = 2 * src.nbytes / median_s(lambda: np.copyto(dst, src)) / 1e9  # read + write
+    return out
+
+
+def describe_probe(probe: dict) -> str:
+    parts = [f"matmul jax {probe['jax_matmul_gflops']:.0f}"]
+    if "torch_matmul_gflops" in probe:
+        parts.append(f"torch {probe['torch_matmul_gflops']:.0f}")
+    return " / ".join(parts) + f" GFLOP/s, copy {probe['copy_gbs']:.1f} GB/s"
+
+
 def race(sides: dict, rounds: int, per_round: int) -> dict:
     """Per-step seconds of each side; the rounds are interleaved (``per_round`` steps of each in turn)."""
     times = {name: [[] for _ in range(rounds)] for name in sides}
@@ -444,7 +486,12 @@ def main(argv=None):
     elif not args.torch_compile and torch is not None:
         notes.append("torch.compile not tried (pass --torch-compile)")
 
+    cpu_probe = args.device == "cpu"
+    if cpu_probe:
+        out["probe_before"] = machine_probe(torch)
     times = race(sides, args.rounds, per_round)
+    if cpu_probe:
+        out["probe_after"] = machine_probe(torch)
     rows = {}
     for name, per in times.items():
         flat = [t for r in per for t in r]
@@ -474,6 +521,9 @@ def main(argv=None):
                   f"jax is slower); per-round ratios " + " / ".join(f"{v:.2f}" for v in r["round_ratios"]))
     if torch is not None and args.device == "cpu":
         print(f"torch threads: {out['torch_threads']} (XLA:CPU: {usable_cores()} usable cores)")
+    if cpu_probe:
+        print(f"machine state before the race: {describe_probe(out['probe_before'])}; after: "
+              f"{describe_probe(out['probe_after'])} (on an idle machine, 2026-12-18: torch 110-130 GFLOP/s)")
     for note in notes:
         print(note)
     out["load_average_at_end"] = os.getloadavg()
