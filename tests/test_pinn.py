@@ -43,6 +43,43 @@ def test_causal_convolution_sees_only_the_past():
     np.testing.assert_allclose(conv(x3)[:, t], y[:, t], atol=1e-6)
 
 
+def _np_causal_conv(h, w, d):
+    """float64 numpy: ``y[b, t, o] = sum_j sum_c h[b, t - (k - 1 - j) d, c] w[o, c, j]``, zero before the window."""
+    k = w.shape[-1]
+    padded = np.concatenate([np.zeros((h.shape[0], (k - 1) * d, h.shape[2])), h], axis=1)
+    return sum(padded[:, j * d:j * d + h.shape[1]] @ w[:, :, j].T for j in range(k))
+
+
+@pytest.mark.parametrize("d", [1, 2, 4, 8])
+def test_projected_convolution_equals_projecting_first(d):
+    """The encoder's first convolution, run on the un-projected input with composed weights (the faster form),
+    against a float64 numpy projection followed by the causal convolution; under jit, vmap and grad."""
+    from jaxskill.pinn.models import _projected_conv
+
+    k1, k2, k3, k4 = jax.random.split(jax.random.PRNGKey(d), 4)
+    conv = pinn.CausalConv(16, 12, 3, d, key=k1)
+    proj_w = jax.random.normal(k2, (16, 5))
+    proj_b = jax.random.normal(k3, (16,))  # a large bias: the taps before the window must not see it
+    x = jax.random.normal(k4, (3, 2 * d + 11, 5))
+    ref = _np_causal_conv(np.asarray(x, np.float64) @ np.asarray(proj_w, np.float64).T + np.asarray(proj_b),
+                          np.asarray(conv.conv.weight, np.float64), d)
+    out = jax.jit(_projected_conv)(x, proj_w, proj_b, conv)
+    np.testing.assert_allclose(out, ref, rtol=1e-5, atol=1e-5 * np.abs(ref).max())
+    stacked = jax.vmap(_projected_conv, in_axes=(0, None, None, None))(jnp.stack([x, -x]), proj_w, proj_b, conv)
+    np.testing.assert_allclose(stacked[1], _projected_conv(-x, proj_w, proj_b, conv), rtol=1e-6, atol=1e-6)
+
+    def loss(fn, p_w, p_b, c):
+        return jnp.sum(jnp.sin(fn(x, p_w, p_b, c)))
+
+    def project_first(x, p_w, p_b, c):
+        return c.batched(x @ p_w.T + p_b, add_bias=False)
+
+    grads = eqx.filter_grad(lambda args: loss(_projected_conv, *args))((proj_w, proj_b, conv))
+    grads_ref = eqx.filter_grad(lambda args: loss(project_first, *args))((proj_w, proj_b, conv))
+    for a, b in zip(jax.tree.leaves(grads), jax.tree.leaves(grads_ref)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4 * float(jnp.max(jnp.abs(b))))
+
+
 def test_data_loss_matches_eq7_by_hand():
     pred = jnp.array([[1.0, 10.0, 300.0], [2.0, 30.0, 500.0]])
     target = jnp.array([[1.5, 20.0, 400.0], [1.5, 20.0, 400.0]])

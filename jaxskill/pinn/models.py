@@ -223,18 +223,42 @@ class TCNBlock(eqx.Module):
                                 axis_name="batch")
         return y[0].T, state
 
-    def batched(self, x, state, *, drop: _Dropout, inference: bool, act, axis_name=None):
-        h, state = self._conv_norm(self.conv1, self.norm1, x, state, inference, axis_name)
+    def batched(self, x, state, *, drop: _Dropout, inference: bool, act, axis_name=None, conv1_out=None):
+        """``x (B, T, C)``; ``conv1_out``: ``conv1(x)`` without its bias, if the caller has it already (the
+        encoder computes it from the un-projected input, :func:`_projected_conv`)."""
+        y = self.conv1.batched(x, add_bias=False) if conv1_out is None else conv1_out
+        h, state = self._norm(self.conv1, self.norm1, y, state, inference, axis_name)
         h = drop(act(h), self.dropout.p)
-        h, state = self._conv_norm(self.conv2, self.norm2, h, state, inference, axis_name)
+        h, state = self._norm(self.conv2, self.norm2, self.conv2.batched(h, add_bias=False), state, inference,
+                              axis_name)
         h = drop(act(h), self.dropout.p)
         return x + h, state
 
-    def _conv_norm(self, conv, layer, h, state, inference, axis_name):
+    def _norm(self, conv, layer, y, state, inference, axis_name):
+        """Normalize ``y``, the output of ``conv`` without its bias."""
         if self.norm == "batch":
-            return _batch_norm(layer, conv.batched(h), state, inference, axis_name)
+            return _batch_norm(layer, y + conv.conv.bias[:, 0], state, inference, axis_name)
         # the conv bias goes into the GroupNorm, whose statistics then read the convolution's output directly
-        return _group_norm(layer, conv.batched(h, add_bias=False), conv.conv.bias[:, 0]), state
+        return _group_norm(layer, y, conv.conv.bias[:, 0]), state
+
+
+def _projected_conv(x, proj_weight, proj_bias, conv: CausalConv):
+    """``conv(x @ proj_weight.T + proj_bias)`` without the conv's bias, ``x (B, T, C_in)`` -> ``(B, T, C_out)``,
+    computed as one causal convolution of ``x`` itself with the composed weights ``W_k P`` (``C_in`` inputs
+    instead of ``C_out``) plus the projection bias's share, ``sum_k [t - (k_max - k) d >= 0] W_k b``: the
+    causal padding is zeros of the projected signal, so a tap reaching before the window sees no bias.
+
+    The same function as projecting first; it only runs faster. In the train step, the first convolution's
+    forward and weight gradient shrink by ``C_in / C_out`` (37 / 128 for the TCN-PINN) and its input gradient
+    becomes a product of the small weights, about a tenth of the step's convolution work."""
+    w = conv.conv.weight  # (out, hidden, k)
+    k, d = w.shape[-1], conv.conv.dilation[0]
+    composed = jnp.einsum("ohk,hc->ock", w, proj_weight)
+    y = _causal_conv(x, composed, None, d, conv.pad)
+    t = jnp.arange(x.shape[1])[:, None]
+    reads_inside = (t - (k - 1 - jnp.arange(k))[None, :] * d >= 0).astype(x.dtype)  # (T, k)
+    return y + reads_inside @ jnp.einsum("ohk,h->ko", w, proj_bias)
+
 
 
 class _Encoder(eqx.Module):
@@ -252,9 +276,12 @@ class _Encoder(eqx.Module):
     def batched(self, x, state, *, drop: _Dropout, inference: bool, axis_name=None):
         """``(B, T, C_in)`` -> pooled features ``(B, hidden)``."""
         act = jax.nn.relu if self.act_name == "relu" else jax.nn.silu
-        h = x @ self.proj.weight[:, :, 0].T + self.proj.bias[:, 0]  # the 1x1 projection
-        for block in self.blocks:
-            h, state = block.batched(h, state, drop=drop, inference=inference, act=act, axis_name=axis_name)
+        proj_weight, proj_bias = self.proj.weight[:, :, 0], self.proj.bias[:, 0]
+        h = x @ proj_weight.T + proj_bias  # the 1x1 projection, which the first block's residual adds
+        first = _projected_conv(x, proj_weight, proj_bias, self.blocks[0].conv1)
+        for i, block in enumerate(self.blocks):
+            h, state = block.batched(h, state, drop=drop, inference=inference, act=act, axis_name=axis_name,
+                                     conv1_out=first if i == 0 else None)
         return jnp.mean(h, axis=1), state  # global average pooling over time
 
 
