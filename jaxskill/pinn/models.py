@@ -260,7 +260,6 @@ def _projected_conv(x, proj_weight, proj_bias, conv: CausalConv):
     return y + reads_inside @ jnp.einsum("ohk,h->ko", w, proj_bias)
 
 
-
 class _Encoder(eqx.Module):
     proj: eqx.nn.Conv1d
     blocks: tuple
