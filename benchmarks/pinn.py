@@ -496,11 +496,13 @@ def main(argv=None):
     for name, per in times.items():
         flat = [t for r in per for t in r]
         rows[name] = {"median_ms": 1e3 * statistics.median(flat), "min_ms": 1e3 * min(flat),
+                      "p10_ms": 1e3 * statistics.quantiles(flat, n=10)[0] if len(flat) > 1 else 1e3 * flat[0],
                       "max_ms": 1e3 * max(flat), "round_median_ms": [1e3 * statistics.median(r) for r in per],
                       "first_step_s": first[name], "steps": len(flat), "last_losses": sides[name].last_losses()}
     for name in rows:
         if name != "jax":
             rows[name]["ratio_vs_jax"] = rows[name]["median_ms"] / rows["jax"]["median_ms"]
+            rows[name]["p10_ratio_vs_jax"] = rows[name]["p10_ms"] / rows["jax"]["p10_ms"]
             rows[name]["round_ratios"] = [a / b for a, b in zip(rows[name]["round_median_ms"],
                                                                  rows["jax"]["round_median_ms"])]
     out["rows"] = rows
@@ -519,6 +521,10 @@ def main(argv=None):
             verdict = "met" if r["ratio_vs_jax"] >= 1.5 else "missed"
             print(f"jax speed-up over {name}: {r['ratio_vs_jax']:.2f}x per step (target >= 1.5x: {verdict}; < 1: "
                   f"jax is slower); per-round ratios " + " / ".join(f"{v:.2f}" for v in r["round_ratios"]))
+            # other tenants' load slows torch's many eager passes more than jax's fused step, which lifts the
+            # median ratio on a busy machine; the fastest tenth of each side's steps is the least disturbed
+            print(f"  ratio of the 10th percentiles (the least disturbed steps): {r['p10_ratio_vs_jax']:.2f}x "
+                  f"({r['p10_ms']:.1f} against {rows['jax']['p10_ms']:.1f} ms)")
     if torch is not None and args.device == "cpu":
         print(f"torch threads: {out['torch_threads']} (XLA:CPU: {usable_cores()} usable cores)")
     if cpu_probe:
