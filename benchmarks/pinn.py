@@ -17,7 +17,9 @@ physics loss of eq. 8 (excitation weights), on inputs z-scored inside the step; 
 Both start from the same weights (the JAX initialization copied into torch) and see the same batch. After a
 warm-up (JAX compiles; torch runs a few steps) the contenders are timed in interleaved rounds of
 ``--steps / --rounds`` steps each, every step on its own clock (outputs ready before the clock stops), so
-load from other processes hits all of them. Printed: the median ms per step and ratio = torch / jax.
+load from other processes hits all of them. Printed: the median ms per step and ratio = torch / jax, the ratio
+of the 10th percentiles (the least disturbed steps), and on the CPU a probe of the machine's state before and
+after the race (matmul GFLOP/s in both frameworks, copy GB/s), since these shared machines move the ratio.
 
 ``--check``: with the weights copied, both forwards at inference (no dropout) on the batch: max |diff| of the
 (B, 3) outputs, of the three losses and of the gradients (relative to each tensor's largest entry).
@@ -378,6 +380,7 @@ def machine_probe(torch, reps: int = 200) -> dict:
 
 
 def describe_probe(probe: dict) -> str:
+    """One line of :func:`machine_probe`'s readings."""
     parts = [f"matmul jax {probe['jax_matmul_gflops']:.0f}"]
     if "torch_matmul_gflops" in probe:
         parts.append(f"torch {probe['torch_matmul_gflops']:.0f}")
