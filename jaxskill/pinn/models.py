@@ -227,19 +227,19 @@ class TCNBlock(eqx.Module):
         """``x (B, T, C)``; ``conv1_out``: ``conv1(x)`` without its bias, if the caller has it already (the
         encoder computes it from the un-projected input, :func:`_projected_conv`)."""
         y = self.conv1.batched(x, add_bias=False) if conv1_out is None else conv1_out
-        h, state = self._norm(self.conv1, self.norm1, y, state, inference, axis_name)
+        h, state = self._norm(self.norm1, y, self.conv1.conv.bias[:, 0], state, inference, axis_name)
         h = drop(act(h), self.dropout.p)
-        h, state = self._norm(self.conv2, self.norm2, self.conv2.batched(h, add_bias=False), state, inference,
-                              axis_name)
+        y = self.conv2.batched(h, add_bias=False)
+        h, state = self._norm(self.norm2, y, self.conv2.conv.bias[:, 0], state, inference, axis_name)
         h = drop(act(h), self.dropout.p)
         return x + h, state
 
-    def _norm(self, conv, layer, y, state, inference, axis_name):
-        """Normalize ``y``, the output of ``conv`` without its bias."""
+    def _norm(self, layer, y, bias, state, inference, axis_name):
+        """Normalize ``y + bias``: a convolution's output ``y`` without its ``bias (C,)``."""
         if self.norm == "batch":
-            return _batch_norm(layer, y + conv.conv.bias[:, 0], state, inference, axis_name)
+            return _batch_norm(layer, y + bias, state, inference, axis_name)
         # the conv bias goes into the GroupNorm, whose statistics then read the convolution's output directly
-        return _group_norm(layer, y, conv.conv.bias[:, 0]), state
+        return _group_norm(layer, y, bias), state
 
 
 def _projected_conv(x, proj_weight, proj_bias, conv: CausalConv):
