@@ -89,22 +89,27 @@ def pushing_demonstrations(key, n_demos: int = 15, *, dt: float = 0.01, emg_fs: 
         arm: demonstrator (default: the built-in subject); its X-axis sEMG-to-stiffness map is used.
     """
     arm = human.default_subject() if arm is None else arm
-    q = jnp.asarray(human.POSTURE_ZHANG2025)
-    t_k = jnp.diag(jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c).K)(0.0))[0]
-    k0 = human.endpoint_impedance(arm, q, 0.0).K[0, 0]
     nominal = np.array([s[1] for s in _PUSH_SEGMENTS])
     n_max = int(np.ceil(nominal.sum() * (1 + 2 * jitter) / dt)) + 1
     k_ref, k_demos = jax.random.split(key)
-    from .protocols import reference_emg
-
-    rest, mvic = reference_emg(k_ref, arm, emg_fs, duration=10.0)
-    rest_lvl = signals.emg_envelope_levels(rest, emg_fs)
-    mvic_lvl = signals.emg_envelope_levels(mvic, emg_fs)
-
+    t_k, k0, rest_lvl, mvic_lvl = _push_demonstrator(k_ref, arm, emg_fs)
     out = [_one_push(k, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl)
            for k in jax.random.split(k_demos, n_demos)]
     stack = lambda i: jnp.stack([o[i] for o in out])  # noqa: E731
     return Demonstrations(stack(0), stack(1), stack(2), stack(3), stack(4), stack(5), stack(6), float(dt))
+
+
+@eqx.filter_jit
+def _push_demonstrator(key, arm, emg_fs):
+    """The demonstrator's X-axis sEMG-to-stiffness map ``(T_K, K0)`` at seed 000's posture and the rest and
+    MVIC envelope levels of its sEMG. (Compiled as one: op by op it made ~300 small compilations.)"""
+    from .protocols import reference_emg
+
+    q = jnp.asarray(human.POSTURE_ZHANG2025)
+    t_k = jnp.diag(jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c).K)(0.0))[0]
+    k0 = human.endpoint_impedance(arm, q, 0.0).K[0, 0]
+    rest, mvic = reference_emg(key, arm, emg_fs, duration=10.0)
+    return t_k, k0, signals.emg_envelope_levels(rest, emg_fs), signals.emg_envelope_levels(mvic, emg_fs)
 
 
 @eqx.filter_jit
@@ -127,7 +132,10 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     ends = np.array([s[0] for s in _PUSH_SEGMENTS])
     starts = np.concatenate([np.zeros((1, 2)), ends[:-1]])
     u = (t - edges[seg]) / durations[seg]
-    pos2 = starts[seg] + (ends[seg] - starts[seg]) * np.asarray(minimum_jerk(jnp.asarray(u)))[:, None]
+    # every JAX call below sees the padded length n_max, not this demonstration's n: one compilation for all
+    # of them (per-length compilations took ~95 % of the function's time)
+    on_padded = lambda a: np.concatenate([a, np.zeros((n_max - n,) + a.shape[1:])])  # noqa: E731
+    pos2 = starts[seg] + (ends[seg] - starts[seg]) * np.asarray(minimum_jerk(jnp.asarray(on_padded(u))))[:n, None]
     vel2 = np.gradient(pos2, dt, axis=0)
     pos, vel = pos2[:, 0], vel2[:, 0]
     acc = np.gradient(vel, dt)
@@ -148,8 +156,8 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     stiff = np.interp(t, t_e, np.asarray(t_k * s_level + k0))
     stiff_true = np.interp(t, t_e, np.asarray(t_k * act_smooth + k0))
     # the force sensor and the camera are noisy
-    force = force + 0.1 * np.asarray(jax.random.normal(k_force, (n,)))
-    pos2 = pos2 + 5e-4 * np.asarray(jax.random.normal(k_pos, (n, 2)))
+    force = force + 0.1 * np.asarray(jax.random.normal(k_force, (n_max,)))[:n]
+    pos2 = pos2 + 5e-4 * np.asarray(jax.random.normal(k_pos, (n_max, 2)))[:n]
     pad = lambda a: np.concatenate([a, np.repeat(a[-1:], n_max - n, axis=0)])  # noqa: E731
     mask = np.arange(n_max) < n
     bounds = np.round(edges / dt).astype(np.int32)
