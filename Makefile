@@ -24,10 +24,10 @@ run: $(STAMP)
 	$(VENV)/bin/jaxskill pipeline --out runs/pipeline
 
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not slow" -n 2 --durations=15
+	$(PY) -m pytest -q -m "not slow" -n 2 --dist loadgroup --durations=15
 
 test-slow: $(STAMP)
-	$(PY) -m pytest -q -m slow -n 2 --durations=15
+	$(PY) -m pytest -q -m slow -n 2 --dist loadgroup --durations=15
 
 bench: $(BENCH_STAMP)
 	$(PY) benchmarks/identify.py
