@@ -92,7 +92,9 @@ def pushing_demonstrations(key, n_demos: int = 15, *, dt: float = 0.01, emg_fs: 
     nominal = np.array([s[1] for s in _PUSH_SEGMENTS])
     n_max = int(np.ceil(nominal.sum() * (1 + 2 * jitter) / dt)) + 1
     k_ref, k_demos = jax.random.split(key)
-    t_k, k0, rest_lvl, mvic_lvl = _push_demonstrator(k_ref, arm, emg_fs)
+    # the posture goes in as an argument: a NumPy constant captured inside the jit would be cached by JAX
+    # with the dtype of that first trace and come back from later jnp.asarray calls (float64 after x64 is off)
+    t_k, k0, rest_lvl, mvic_lvl = _push_demonstrator(k_ref, arm, jnp.asarray(human.POSTURE_ZHANG2025), emg_fs)
     out = [_one_push(k, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl)
            for k in jax.random.split(k_demos, n_demos)]
     stack = lambda i: jnp.stack([o[i] for o in out])  # noqa: E731
@@ -100,12 +102,11 @@ def pushing_demonstrations(key, n_demos: int = 15, *, dt: float = 0.01, emg_fs: 
 
 
 @eqx.filter_jit
-def _push_demonstrator(key, arm, emg_fs):
-    """The demonstrator's X-axis sEMG-to-stiffness map ``(T_K, K0)`` at seed 000's posture and the rest and
+def _push_demonstrator(key, arm, q, emg_fs):
+    """The demonstrator's X-axis sEMG-to-stiffness map ``(T_K, K0)`` at posture ``q`` ``(5,)`` and the rest and
     MVIC envelope levels of its sEMG. (Compiled as one: op by op it made ~300 small compilations.)"""
     from .protocols import reference_emg
 
-    q = jnp.asarray(human.POSTURE_ZHANG2025)
     t_k = jnp.diag(jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c).K)(0.0))[0]
     k0 = human.endpoint_impedance(arm, q, 0.0).K[0, 0]
     rest, mvic = reference_emg(key, arm, emg_fs, duration=10.0)
