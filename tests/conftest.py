@@ -7,6 +7,17 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 
+@pytest.hookimpl(tryfirst=True)  # before pytest-xdist turns the groups into its scheduling scopes
+def pytest_collection_modifyitems(config, items):
+    """Send the tests of a module that use one of its module-scoped fixtures to one worker (``make test``
+    runs ``-n 2 --dist loadgroup``), so each such fixture is built once rather than once per worker: the
+    costly ones simulate datasets or start child processes (30-200 s each)."""
+    for item in items:
+        defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+        if any(d and d[-1].scope == "module" for d in (defs.get(n) for n in item.fixturenames)):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+
 @pytest.fixture
 def x64():
     """Run a test in float64 (references are float64 numpy/scipy)."""

@@ -128,7 +128,6 @@ def _band_run(band_skill, pounds, gain, bs, ss, pole_top):
     return band.rollout(arm, m, d0, path, xs[:, 3:], geometry=g, pole_top=pole_top)
 
 
-@pytest.mark.xdist_group("band_skill")  # one worker builds the fixture (make test runs --dist loadgroup)
 def test_band_reproduces_seed000_pattern_over_64_variations(band_skill):
     """10 lb succeeds, 20 lb fails, doubled stiffness succeeds with 20 lb (seed 000 Fig. 9)."""
     g = band_skill[0]
@@ -174,7 +173,6 @@ def test_band_gradients_match_finite_differences(band_skill):
     assert abs(float(jnp.sum(g_w * direction)) - fd_w) < 0.05 * abs(fd_w), (float(jnp.sum(g_w * direction)), fd_w)
 
 
-@pytest.mark.xdist_group("band_skill")
 def test_band_bad_input(band_skill):
     g, model, path, arm, d0 = band_skill
     with pytest.raises(ValueError, match="stiffness must have shape"):
@@ -278,7 +276,6 @@ def test_rig_force_protocol_identifies_the_coupled_human(subject):
         rig.simulate_trial(jax.random.PRNGKey(1), arm, q, 0.3, perturb.sin2_schedule(jax.random.PRNGKey(0), 2.0, 500.0))
 
 
-@pytest.mark.xdist_group("band_skill")
 def test_batched_model_fields_vmap_like_per_item_models(band_skill):
     """Model fields batched with in_axes (mujoco_playground style) = one model per variation."""
     g, _, path, arm, d0 = band_skill
