@@ -142,7 +142,7 @@ def test_identify_coupled_recovers_full_matrices():
     np.testing.assert_allclose(full.K, full.K.T, atol=0.05 * k_true.max())  # stiffness comes out symmetric
 
 
-@pytest.mark.slow  # ~75 s, mostly compiling the vmapped protocol; a quick check beside the slow 100-subject one
+@pytest.mark.slow  # ~75 s on 2 cores; the quick check beside the 100-subject one
 def test_sin2_protocol_recovers_ground_truth_small_population():
     """Reduced-size version of the must-reach check (100 subjects: tests/test_identify_population.py)."""
     n = 4
