@@ -21,6 +21,10 @@ load from other processes hits all of them. Printed: the median ms per step and 
 of the 10th percentiles (the least disturbed steps), and on the CPU a probe of the machine's state before and
 after the race (matmul GFLOP/s in both frameworks, copy GB/s), since these shared machines move the ratio.
 
+On the CPU the process keeps freed memory in glibc's heap, as every jaxskill entry point does
+(``jaxskill._platform.keep_freed_memory``): both frameworks then reuse their large blocks instead of
+page-faulting them in again each step. ``--system-malloc`` leaves glibc's defaults, to see what that is worth.
+
 ``--check``: with the weights copied, both forwards at inference (no dropout) on the batch: max |diff| of the
 (B, 3) outputs, of the three losses and of the gradients (relative to each tensor's largest entry).
 
@@ -39,7 +43,7 @@ import statistics
 import time
 from pathlib import Path
 
-from jaxskill._platform import usable_cores, use_fast_cpu_flags
+from jaxskill._platform import keep_freed_memory, usable_cores, use_fast_cpu_flags
 
 LR = 1e-3
 LAM_MAX = 0.4
@@ -413,13 +417,18 @@ def main(argv=None):
     p.add_argument("--compile-budget", type=float, default=120.0, help="give torch.compile up after this many s")
     p.add_argument("--check", action="store_true", help="cross-check outputs, losses and gradients first")
     p.add_argument("--json", default=None, help="write the figures to this file")
+    p.add_argument("--system-malloc", action="store_true",
+                   help="CPU: leave glibc's allocator settings as they are (default: keep freed memory in the heap, "
+                        "as jaxskill's entry points do; it applies to both frameworks)")
     args = p.parse_args(argv)
     if args.steps < 1 or args.rounds < 1 or args.warmup < 1 or args.batch < 1:
         p.error("--steps, --rounds, --warmup and --batch must be >= 1")
 
     if args.device == "cpu":
-        use_fast_cpu_flags(mjx=False)  # before JAX starts; the network trains faster with XLA's fusion emitters
+        # before JAX starts; the network trains faster with XLA's fusion emitters
+        use_fast_cpu_flags(mjx=False, keep_memory=False)
         os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    kept = args.device == "cpu" and not args.system_malloc and keep_freed_memory()
     import jax
 
     from jaxskill.io import atomic_write
@@ -439,6 +448,7 @@ def main(argv=None):
     per_round = max(1, math.ceil(args.steps / args.rounds))
     out = {"backend": jax.default_backend(), "device": str(dev), "device_kind": dev.device_kind, "jax": jax.__version__,
            "torch": None if torch is None else torch.__version__, "xla_flags": os.environ.get("XLA_FLAGS", ""),
+           "allocator": "freed memory kept" if kept else "system defaults",
            "cores": usable_cores(), "batch": args.batch, "rounds": args.rounds, "steps_per_round": per_round,
            "load_average_at_start": os.getloadavg()}
     if torch is not None and args.device == "cpu":
@@ -447,7 +457,8 @@ def main(argv=None):
     print(f"JAX {jax.__version__} on {out['backend']} ({dev.device_kind}), "
           + (f"torch {torch.__version__} " + (f"on {out['torch_threads']} threads" if args.device == "cpu" else
                                               "on cuda") if torch is not None else "no torch")
-          + f"; {usable_cores()} usable cores; XLA_FLAGS={out['xla_flags']!r}; load average "
+          + f"; {usable_cores()} usable cores; XLA_FLAGS={out['xla_flags']!r}; allocator: {out['allocator']}"
+          + "; load average "
           + " ".join(f"{x:.2f}" for x in out["load_average_at_start"]))
 
     data = make_batch(args.batch, WINDOW, CHANNELS_PINN)

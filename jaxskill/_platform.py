@@ -5,11 +5,19 @@ XLA:CPU's fusion emitters make deep kinematic chains (MJX) compile and run order
 111 ms, benchmarks/NOTES.md), so a process that only trains networks keeps them (``mjx=False``). The flag
 has to be in ``XLA_FLAGS`` before JAX initializes its backend (the first computation), so entry points
 call :func:`use_fast_cpu_flags` first thing. The library itself never changes global settings at import.
+
+The same call also keeps freed memory in the C heap (:func:`keep_freed_memory`): XLA:CPU allocates each
+executable's temporaries as one block per run (54 MB for the TCN-PINN train step), which glibc serves by
+``mmap`` and unmaps on free, so every step page-faulted its temporaries in afresh (~6,600-13,000 faults per
+step; benchmarks/NOTES.md).
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
+import platform
+import sys
 from importlib import metadata
 
 FAST_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
@@ -34,7 +42,35 @@ def usable_cores() -> int:
     return os.cpu_count() or 1
 
 
-def use_fast_cpu_flags(host_devices: int | None = None, *, mjx: bool = True) -> None:
+# glibc's mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_MAX, _M_ARENA_MAX = -1, -2, -4, -8
+KEEP_FREED_BYTES = 512 << 20
+
+
+def keep_freed_memory(trim_threshold: int = KEEP_FREED_BYTES) -> bool:
+    """Serve large allocations from glibc's heap instead of fresh ``mmap`` regions, and return freed memory to
+    the OS only once more than ``trim_threshold`` bytes (default 512 MiB) lie free at the heap's top; all
+    threads share the main arena. Call it before the process starts threads (before JAX starts).
+
+    Without this, a block above glibc's mmap threshold (at most 32 MiB) is mapped on every allocation and
+    unmapped on free, so a jitted function whose temporaries exceed it pays the page faults of its whole
+    temporary buffer on every call. The cost: a process keeps up to ``trim_threshold`` of freed memory.
+    Returns whether the setting took (only on Linux with glibc; elsewhere it does nothing)."""
+    if not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt  # the process's own C library
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    # One arena: a thread's own arena maps any block over 64 MiB whatever M_MMAP_MAX says. A trim keeps half
+    # the threshold (glibc otherwise trims down to 128 KiB, hot blocks included).
+    settings = ((_M_ARENA_MAX, 1), (_M_MMAP_MAX, 0), (_M_TRIM_THRESHOLD, int(trim_threshold)),
+                (_M_TOP_PAD, int(trim_threshold) // 2))
+    return all(mallopt(param, value) == 1 for param, value in settings)
+
+
+def use_fast_cpu_flags(host_devices: int | None = None, *, mjx: bool = True, keep_memory: bool = True) -> None:
     """Append the fast CPU flag to ``XLA_FLAGS`` (keeping the user's own flags) if it is not there
     and the installed jaxlib supports it.
 
@@ -46,7 +82,11 @@ def use_fast_cpu_flags(host_devices: int | None = None, *, mjx: bool = True) -> 
     unless the user set a count, so batched MJX rollouts can be sharded over the cores
     (:func:`jaxskill.sim.engine.sharded_vmap`); ``-1`` = one per usable core. Only the CPU platform is
     affected.
+
+    ``keep_memory``: also call :func:`keep_freed_memory` (the TCN-PINN train step ran 1.25x faster with it).
     """
+    if keep_memory:
+        keep_freed_memory()
     current = os.environ.get("XLA_FLAGS", "")
     if mjx and "xla_cpu_use_fusion_emitters" not in current and fast_cpu_flag_supported():
         current = f"{current} {FAST_CPU_FLAG}".strip()

@@ -1,6 +1,10 @@
 """Process-level XLA flags (jaxskill._platform): what each kind of entry point puts in XLA_FLAGS."""
 
 import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -41,3 +45,48 @@ def test_host_devices_one_per_core_unless_the_user_set_a_count(flags):
 def test_an_unsupported_jaxlib_gets_no_flag(flags, monkeypatch):
     monkeypatch.setattr(_platform, "fast_cpu_flag_supported", lambda: False)
     assert flags("") == []
+
+
+_FAULTS_PER_CALL = """
+import resource, sys
+from jaxskill import _platform
+if sys.argv[1] == "keep":
+    assert _platform.keep_freed_memory()
+import jax, jax.numpy as jnp
+# a 64 MiB temporary between two passes: above glibc's largest mmap threshold (32 MiB)
+f = jax.jit(lambda x: jnp.sum(jax.lax.optimization_barrier(jnp.sin(x)) * 2))
+x = jnp.ones(16 << 20)
+for _ in range(10):
+    f(x).block_until_ready()
+counts = []
+for _ in range(5):
+    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    f(x).block_until_ready()
+    counts.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
+print(min(counts))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc", reason="glibc only")
+def test_kept_memory_stops_a_jitted_functions_temporaries_page_faulting_on_every_call():
+    """Without :func:`keep_freed_memory` every call maps its 64 MiB temporary afresh (one fault per 4 KiB page);
+    with it the block is reused. (The minimum over calls: this VM's kernel pages idle memory out now and then.)"""
+
+    def faults(mode):
+        env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "JAX_PLATFORMS": "cpu"}
+        out = subprocess.run([sys.executable, "-c", _FAULTS_PER_CALL, mode], capture_output=True, text=True,
+                             env=env, timeout=300, check=True)
+        return float(out.stdout.split()[-1])
+
+    system, kept = faults("system"), faults("keep")
+    assert system > 8000, system  # 16384 pages of 4 KiB (fewer where the kernel hands out huge pages)
+    assert kept < 0.05 * system, (kept, system)
+
+
+def test_keep_memory_is_what_the_entry_points_get(monkeypatch):
+    calls = []
+    monkeypatch.setattr(_platform, "keep_freed_memory", lambda: calls.append(1) or True)
+    monkeypatch.setenv("XLA_FLAGS", "")
+    _platform.use_fast_cpu_flags(mjx=False)
+    _platform.use_fast_cpu_flags(mjx=False, keep_memory=False)
+    assert calls == [1]
