@@ -6,10 +6,11 @@ XLA:CPU's fusion emitters make deep kinematic chains (MJX) compile and run order
 has to be in ``XLA_FLAGS`` before JAX initializes its backend (the first computation), so entry points
 call :func:`use_fast_cpu_flags` first thing. The library itself never changes global settings at import.
 
-The same call also keeps freed memory in the C heap (:func:`keep_freed_memory`): XLA:CPU allocates each
-executable's temporaries as one block per run (54 MB for the TCN-PINN train step), which glibc serves by
-``mmap`` and unmaps on free, so every step page-faulted its temporaries in afresh (~6,600-13,000 faults per
-step; benchmarks/NOTES.md).
+For a process that trains networks the same call also keeps freed memory in the C heap
+(:func:`keep_freed_memory`): XLA:CPU allocates each executable's temporaries as one block per run (54 MB for
+the TCN-PINN train step), which glibc serves by ``mmap`` and unmaps on free, so every step page-faulted its
+temporaries in afresh (~6,600-13,000 faults per step). The step ran 1.25x faster with it, but compiling and
+simulating ran ~10 % slower (benchmarks/NOTES.md), so MJX processes keep glibc's defaults.
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ def keep_freed_memory(trim_threshold: int = KEEP_FREED_BYTES) -> bool:
     return all(mallopt(param, value) == 1 for param, value in settings)
 
 
-def use_fast_cpu_flags(host_devices: int | None = None, *, mjx: bool = True, keep_memory: bool = True) -> None:
+def use_fast_cpu_flags(host_devices: int | None = None, *, mjx: bool = True, keep_memory: bool | None = None) -> None:
     """Append the fast CPU flag to ``XLA_FLAGS`` (keeping the user's own flags) if it is not there
     and the installed jaxlib supports it.
 
@@ -83,9 +84,10 @@ def use_fast_cpu_flags(host_devices: int | None = None, *, mjx: bool = True, kee
     (:func:`jaxskill.sim.engine.sharded_vmap`); ``-1`` = one per usable core. Only the CPU platform is
     affected.
 
-    ``keep_memory``: also call :func:`keep_freed_memory` (the TCN-PINN train step ran 1.25x faster with it).
+    ``keep_memory``: also call :func:`keep_freed_memory`; default ``not mjx`` (the TCN-PINN train step ran
+    1.25x faster with it; two compile-bound MJX and HSMM tests ran ~10 % slower).
     """
-    if keep_memory:
+    if (not mjx) if keep_memory is None else keep_memory:
         keep_freed_memory()
     current = os.environ.get("XLA_FLAGS", "")
     if mjx and "xla_cpu_use_fusion_emitters" not in current and fast_cpu_flag_supported():

@@ -67,7 +67,13 @@ print(min(counts))
 """
 
 
+def _huge_pages_always() -> bool:
+    path = Path("/sys/kernel/mm/transparent_hugepage/enabled")
+    return path.exists() and "[always]" in path.read_text()
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc", reason="glibc only")
+@pytest.mark.skipif(_huge_pages_always(), reason="with huge pages always on, a fresh block faults 2 MiB at a time")
 def test_kept_memory_stops_a_jitted_functions_temporaries_page_faulting_on_every_call():
     """Without :func:`keep_freed_memory` every call maps its 64 MiB temporary afresh (one fault per 4 KiB page);
     with it the block is reused. (The minimum over calls: this VM's kernel pages idle memory out now and then.)"""
@@ -79,14 +85,18 @@ def test_kept_memory_stops_a_jitted_functions_temporaries_page_faulting_on_every
         return float(out.stdout.split()[-1])
 
     system, kept = faults("system"), faults("keep")
-    assert system > 8000, system  # 16384 pages of 4 KiB (fewer where the kernel hands out huge pages)
+    assert system > 8000, system  # 16384 pages of 4 KiB
     assert kept < 0.05 * system, (kept, system)
 
 
-def test_keep_memory_is_what_the_entry_points_get(monkeypatch):
+def test_network_processes_keep_freed_memory_and_mjx_processes_do_not(monkeypatch):
     calls = []
     monkeypatch.setattr(_platform, "keep_freed_memory", lambda: calls.append(1) or True)
     monkeypatch.setenv("XLA_FLAGS", "")
     _platform.use_fast_cpu_flags(mjx=False)
+    assert calls == [1]
+    _platform.use_fast_cpu_flags()
     _platform.use_fast_cpu_flags(mjx=False, keep_memory=False)
     assert calls == [1]
+    _platform.use_fast_cpu_flags(keep_memory=True)
+    assert calls == [1, 1]
