@@ -21,7 +21,7 @@ load from other processes hits all of them. Printed: the median ms per step and 
 of the 10th percentiles (the least disturbed steps), and on the CPU a probe of the machine's state before and
 after the race (matmul GFLOP/s in both frameworks, copy GB/s), since these shared machines move the ratio.
 
-On the CPU the process keeps freed memory in glibc's heap, as every jaxskill entry point does
+On the CPU the process keeps freed memory in glibc's heap, as jaxskill's network-training entry points do
 (``jaxskill._platform.keep_freed_memory``): both frameworks then reuse their large blocks instead of
 page-faulting them in again each step. ``--system-malloc`` leaves glibc's defaults, to see what that is worth.
 
@@ -419,7 +419,7 @@ def main(argv=None):
     p.add_argument("--json", default=None, help="write the figures to this file")
     p.add_argument("--system-malloc", action="store_true",
                    help="CPU: leave glibc's allocator settings as they are (default: keep freed memory in the heap, "
-                        "as jaxskill's entry points do; it applies to both frameworks)")
+                        "as jaxskill's network-training entry points do; it applies to both frameworks)")
     args = p.parse_args(argv)
     if args.steps < 1 or args.rounds < 1 or args.warmup < 1 or args.batch < 1:
         p.error("--steps, --rounds, --warmup and --batch must be >= 1")

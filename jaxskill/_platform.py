@@ -48,6 +48,11 @@ _M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_MAX, _M_ARENA_MAX = -1, -2, -4, -8
 KEEP_FREED_BYTES = 512 << 20
 
 
+def glibc_linux() -> bool:
+    """Whether this process runs on Linux with glibc (where :func:`keep_freed_memory` applies)."""
+    return sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
+
+
 def keep_freed_memory(trim_threshold: int = KEEP_FREED_BYTES) -> bool:
     """Serve large allocations from glibc's heap instead of fresh ``mmap`` regions, and return freed memory to
     the OS only once more than ``trim_threshold`` bytes (default 512 MiB) lie free at the heap's top; all
@@ -57,7 +62,7 @@ def keep_freed_memory(trim_threshold: int = KEEP_FREED_BYTES) -> bool:
     unmapped on free, so a jitted function whose temporaries exceed it pays the page faults of its whole
     temporary buffer on every call. The cost: a process keeps up to ``trim_threshold`` of freed memory.
     Returns whether the setting took (only on Linux with glibc; elsewhere it does nothing)."""
-    if not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc":
+    if not glibc_linux():
         return False
     try:
         mallopt = ctypes.CDLL(None).mallopt  # the process's own C library
@@ -66,8 +71,8 @@ def keep_freed_memory(trim_threshold: int = KEEP_FREED_BYTES) -> bool:
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     # One arena: a thread's own arena maps any block over 64 MiB whatever M_MMAP_MAX says. A trim keeps half
     # the threshold (glibc otherwise trims down to 128 KiB, hot blocks included).
-    settings = ((_M_ARENA_MAX, 1), (_M_MMAP_MAX, 0), (_M_TRIM_THRESHOLD, int(trim_threshold)),
-                (_M_TOP_PAD, int(trim_threshold) // 2))
+    trim = int(trim_threshold)
+    settings = ((_M_ARENA_MAX, 1), (_M_MMAP_MAX, 0), (_M_TRIM_THRESHOLD, trim), (_M_TOP_PAD, trim // 2))
     return all(mallopt(param, value) == 1 for param, value in settings)
 
 
@@ -87,7 +92,9 @@ def use_fast_cpu_flags(host_devices: int | None = None, *, mjx: bool = True, kee
     ``keep_memory``: also call :func:`keep_freed_memory`; default ``not mjx`` (the TCN-PINN train step ran
     1.25x faster with it; two compile-bound MJX and HSMM tests ran ~10 % slower).
     """
-    if (not mjx) if keep_memory is None else keep_memory:
+    if keep_memory is None:
+        keep_memory = not mjx
+    if keep_memory:
         keep_freed_memory()
     current = os.environ.get("XLA_FLAGS", "")
     if mjx and "xla_cpu_use_fusion_emitters" not in current and fast_cpu_flag_supported():

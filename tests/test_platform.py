@@ -1,7 +1,7 @@
-"""Process-level XLA flags (jaxskill._platform): what each kind of entry point puts in XLA_FLAGS."""
+"""Process-level settings (jaxskill._platform): what each kind of entry point puts in XLA_FLAGS, and the kept
+freed memory of the network processes."""
 
 import os
-import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +15,7 @@ from jaxskill import _platform
 def flags(monkeypatch):
     monkeypatch.setattr(_platform, "fast_cpu_flag_supported", lambda: True)
     monkeypatch.setattr(_platform, "usable_cores", lambda: 3)
+    monkeypatch.setattr(_platform, "keep_freed_memory", lambda: True)  # not this test process's allocator
 
     def run(current, **kw):
         monkeypatch.setenv("XLA_FLAGS", current)
@@ -72,7 +73,7 @@ def _huge_pages_always() -> bool:
     return path.exists() and "[always]" in path.read_text()
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc", reason="glibc only")
+@pytest.mark.skipif(not _platform.glibc_linux(), reason="glibc only")
 @pytest.mark.skipif(_huge_pages_always(), reason="with huge pages always on, a fresh block faults 2 MiB at a time")
 def test_kept_memory_stops_a_jitted_functions_temporaries_page_faulting_on_every_call():
     """Without :func:`keep_freed_memory` every call maps its 64 MiB temporary afresh (one fault per 4 KiB page);
