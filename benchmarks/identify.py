@@ -1,6 +1,6 @@
 """Batched one-axis impedance regression against a Python loop of numpy.linalg.lstsq, in one run.
 
-1e5 windows of 52 samples (seed 003's 260 ms at 200 Hz), model f = M a + B v + K e. JAX: one jitted
+1e5 windows of 52 samples (Srivastava's 260 ms at 200 Hz), model f = M a + B v + K e. JAX: one jitted
 call of `jaxskill.identify.fit_impedance` (float32, XLA on all cores); numpy: `lstsq` per window
 (float64, what a user would write). Prints the medians and the ratio (target >= 50x).
 

@@ -1,6 +1,6 @@
 """TCN-PINN train step: jaxskill's jitted step (Equinox + Optax) against the same network and loss in PyTorch.
 
-Both sides train seed 003's TCN-PINN (Table I): a window (B, 49, 37) -> 1x1 conv to 128 channels -> four
+Both sides train Srivastava's TCN-PINN (Table I): a window (B, 49, 37) -> 1x1 conv to 128 channels -> four
 residual blocks (causal conv k=3, dilation 1/2/4/8 -> GroupNorm(1, 128) -> SiLU -> Dropout(0.1), twice,
 plus the residual) -> mean over time -> three heads Linear(128, 128)-SiLU-Dropout(0.2)-Linear(128, 1) ->
 Softplus -> [M, D, K]. The loss is eq. 6: the data loss of eq. 7 (median-normalized targets, asymmetric

@@ -1,6 +1,6 @@
 """Where eq. 8's optimum lies against the TCN-PINN's true-parameter targets (accuracy, not speed).
 
-The physics loss of seed 003 eq. 8 is a per-window least-squares fit of ``F = M a + D v + K e`` along the
+The physics loss of Srivastava 2025 eq. 8 is a per-window least-squares fit of ``F = M a + D v + K e`` along the
 pulse axis, so at its optimum the network would output the window's OLS estimate. This script simulates
 one trial of the dataset's protocol (90 s, 18 force pulses) per pose of ``human.POSES_SRIVASTAVA2025``
 and co-contraction level on ``human.default_subject()`` (reflex, tremor and sensor noise on), cuts the

@@ -1,4 +1,4 @@
-"""Seed 000 section 3.2 / 4.2: the elastic-band skill reproduced and generalized on the UR5 in MJX.
+"""Zhang et al. 2025 section 3.2 / 4.2: the elastic-band skill reproduced and generalized on the UR5 in MJX.
 
 Demonstration: the built-in synthetic human carries a 10 lb band over the pole; the hand path is seen by
 a noisy camera and the endpoint stiffness comes from the synthesized sEMG through the subject's

@@ -1,11 +1,11 @@
-"""Seed 000's endpoint-impedance identification on the built-in synthetic human (Tables 1-2, Fig. 7).
+"""Zhang et al.'s endpoint-impedance identification on the built-in synthetic human (Tables 1-2, Fig. 7).
 
 3 activation levels (10/30/50 %) x 3 trials x 30 s of random sin^2 perturbations, first 5 s discarded;
 B and K per axis by least squares on the first 200 ms of each cycle (eq. 7); the sEMG-to-stiffness map
 K = T_K S + K0 (eq. 8). Prints the paper's tables beside ours and the ground truth, writes
 OUT/results.json and OUT/emg_stiffness.png (the Figure 7 analog).
 
-Seed 003 Fig. 2 analog, OUT/stiffness_poses.png: the subject's endpoint stiffness ellipsoids at the six
+Srivastava 2025 Fig. 2 analog, OUT/stiffness_poses.png: the subject's endpoint stiffness ellipsoids at the six
 static poses of :data:`jaxskill.human.POSES_SRIVASTAVA2025` at low and high co-contraction
 (:data:`POSE_LEVELS`), then, per level, the per-axis K identified from one perturbation trial at each pose
 (an axis-aligned ellipsoid: the per-axis fit has no off-diagonal terms) against the true 3x3 K.
@@ -27,13 +27,13 @@ use_fast_cpu_flags()
 import jax  # noqa: E402
 import numpy as np
 
-PAPER_TABLE1 = {  # seed 000 Table 1: activation -> K_x K_y K_z B_x B_y B_z
+PAPER_TABLE1 = {  # Zhang et al. 2025 Table 1: activation -> K_x K_y K_z B_x B_y B_z
     0.1: [214.07, 210.51, 92.59, 17.15, 47.64, 29.00],
     0.3: [429.63, 507.04, 228.04, 44.49, 49.10, 38.08],
     0.5: [649.51, 662.91, 395.34, 58.27, 58.13, 47.55],
 }
 PAPER_TABLE2 = {"T_K": [1107.05, 1162.90, 767.15], "K0": [113.00, 126.04, 18.24]}
-POSE_LEVELS = (0.1, 0.6)  # low and high co-contraction of the pose study (seed 003 Fig. 2)
+POSE_LEVELS = (0.1, 0.6)  # low and high co-contraction of the pose study (Srivastava 2025 Fig. 2)
 
 
 def main(argv=None):
@@ -93,7 +93,7 @@ def main(argv=None):
               f"{'end [ms]':>9} {'K':>7} {'B':>7} {'M':>7}"]
     for wnd, err in zip(windows, window_err):
         lines.append(f"{wnd * 1000:9.0f} " + " ".join(f"{e:7.1%}" for e in err))
-    lines += ["", "Stiffness across the seed 003 poses (one trial each): per-axis K identified vs the diagonal of "
+    lines += ["", "Stiffness across the Srivastava 2025 poses (one trial each): per-axis K identified vs the diagonal of "
                   "the true K (N/m); off-diag = largest |K_ij| / K_ii of the true K",
               f"{'pose':>5} {'level':>6} " + " ".join(f"{h:>8}" for h in ("K_x", "K_y", "K_z", "true_x", "true_y",
                                                                         "true_z", "off-diag"))]
@@ -192,7 +192,7 @@ def _pose_study(arm, seed, duration, levels=POSE_LEVELS):
 
 
 def _plot_poses(path, arm, poses):
-    """Seed 003 Fig. 2 analog: one row of the true ellipsoids at both levels (:func:`jaxskill.plot.pose_ellipsoids`)
+    """Srivastava 2025 Fig. 2 analog: one row of the true ellipsoids at both levels (:func:`jaxskill.plot.pose_ellipsoids`)
     and one row per level of the identified (per-axis, diagonal) vs true K, all at one scale, in one PNG."""
     from PIL import Image
 
@@ -239,7 +239,7 @@ def _plot_windows(path, ends, errors):
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for i, name in enumerate(("K", "B", "M")):
         ax.plot(np.asarray(ends) * 1000, err[:, i], "o-", label=name)
-    ax.axvline(200, color="gray", ls=":", label="seed 000: first 200 ms")
+    ax.axvline(200, color="gray", ls=":", label="Zhang et al. 2025: first 200 ms")
     ax.set_xlabel("analysis window end after onset (ms)")
     ax.set_ylabel("median |relative error| (%)")
     ax.set_title("Short windows: ill-conditioned; long: voluntary correction", fontsize=10)

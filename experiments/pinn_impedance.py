@@ -1,4 +1,4 @@
-r"""Seed 003's impedance estimators on synthetic humans: the Table II and Table III analogs.
+r"""Srivastava's impedance estimators on synthetic humans: the Table II and Table III analogs.
 
 Windows from a synthetic population by the thesis's protocol (6 static poses x low/high co-contraction x
 10/5 trials of 18 pulses, plus 5 dynamic trials; jaxskill.pinn.dataset), QC-gated. The training subjects'
@@ -42,7 +42,7 @@ import numpy as np
 
 from jaxskill.pinn.models import TARGETS as ALL  # noqa: E402  (eq. 8 trains all three estimates)
 
-# seed 003 Table II / III: (M nMAE, M R2, D nMAE, D R2, K nMAE, K R2, mean nMAE), one subject, OLS targets
+# Srivastava 2025 Table II / III: (M nMAE, M R2, D nMAE, D R2, K nMAE, K R2, mean nMAE), one subject, OLS targets
 PAPER_TABLE2 = {
     ("mlp", "static"): (0.380, 0.408, 0.355, 0.714, 0.339, 0.568, 0.358),
     ("mlp", "all"): (0.368, 0.438, 0.369, 0.672, 0.379, 0.437, 0.372),

@@ -1,10 +1,10 @@
-"""Seed 002: segment, align and encode the water-lifting skill, then lift a full bottle in MJX.
+"""The adaptive-skills paper: segment, align and encode the water-lifting skill, then lift a full bottle in MJX.
 
 1. Six synthetic demonstrations (:func:`jaxskill.water.water_lifting_demonstrations`: 7 joint angles and a
    stiffness indicator at 100 Hz, four with half a bottle and two with one third, as in the seed) are
-   segmented by the BP-AR-HMM (:func:`jaxskill.segment.segment`, seed 002 eq. 1-7) into sub-skills:
+   segmented by the BP-AR-HMM (:func:`jaxskill.segment.segment`, the adaptive-skills paper eq. 1-7) into sub-skills:
    Hamming error after Hungarian label matching, boundary F1 within +-0.25 s, whether reach and approach
-   share a feature, how many distinct features there are (seed 002 Fig. 5).
+   share a feature, how many distinct features there are (the adaptive-skills paper Fig. 5).
 2. The demonstrations are aligned by generalized time warping (:func:`jaxskill.align.gtw`, eq. 9); the
    warps are scored against the true ones (mean absolute correspondence error, % of the length; Fig. 6).
 3. Every segment of the aligned mean is encoded by DMPs (:mod:`jaxskill.skills`), and the goal of the
@@ -166,7 +166,7 @@ def run_sim(original, general, axis_b, out: Path):
     t0 = time.perf_counter()
     r = run(ks, ms)
     seconds = time.perf_counter() - t0
-    # the criterion is the obstacle (seed 002's failure mode); the arrival is reported, not required: the
+    # the criterion is the obstacle (the adaptive-skills paper's failure mode); the arrival is reported, not required: the
     # demonstrated release while placing leaves the payload sagging at the goal, where a table takes it
     summary = {f"{p}-{m}": {"clears": bool(r.clearance[i] > 0), "clearance_mm": 1e3 * float(r.clearance[i]),
                             "arrival_mm": 1e3 * float(r.arrival[i]), "peak_k": float(ks[i].max())}
@@ -208,7 +208,7 @@ def main(argv=None):
     parser.add_argument("--chains", type=int, default=None, help="MCMC chains (default 10; quick 4)")
     parser.add_argument("--sweeps", type=int, default=None, help="MCMC sweeps per chain (default 500; quick 150)")
     parser.add_argument("--ar-order", type=int, default=1,
-                        help="VAR order of the features (seed 002: 1; 2 scores the true labels higher, see NOTES)")
+                        help="VAR order of the features (the adaptive-skills paper: 1; 2 scores the true labels higher, see NOTES)")
     parser.add_argument("--chain-batch", type=int, default=None,
                         help="chains per vmapped call (default: all, or 5 at a time on the CPU at --ar-order 2, "
                              "where XLA:CPU wedges on >= 8)")

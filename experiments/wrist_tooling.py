@@ -1,4 +1,4 @@
-"""Seed 004: wrist stiffness during a tooling task, on a simulated impedance-controlled robot wrist and a
+"""The wrist-stiffness paper: wrist stiffness during a tooling task, on a simulated impedance-controlled robot wrist and a
 synthetic human.
 
 Robot validation (section 2.3): the wrist is impedance controlled about the RU axis with k = 10 N m/rad,
@@ -147,7 +147,7 @@ def main(argv=None):
              f"errors: k {abs(k / 10 - 1):.2%}, b {abs(b / 1.9 - 1):.2%}, k' {abs(k_el / 10 - 1):.2%}", ""]
     # Human: to hold a larger contact force the forearm muscles (ECR, ECU, FCR, FCU) activate more,
     # and wrist stiffness follows the activation (a line through the paper's end points). The EMG column
-    # is measured: synthesized sEMG through seed 004's pipeline (band-pass 10-450 Hz, rectification,
+    # is measured: synthesized sEMG through the wrist-stiffness paper's pipeline (band-pass 10-450 Hz, rectification,
     # 4th-order 20 Hz low-pass, normalization by the MVC envelope).
     human = {}
     lines.append("Human wrist, eq. 7 stiffness (N m/rad) per contact force; EMG = mean normalized envelope")

@@ -1,6 +1,6 @@
 """Temporal alignment of demonstrations: DTW, soft-DTW, DTW barycenters and generalized time warping.
 
-* :func:`dtw`, :func:`dtw_path`: exact dynamic time warping (seed 002 eq. 8, ``min ||U R_x - V R_y||^2``
+* :func:`dtw`, :func:`dtw_path`: exact dynamic time warping (the adaptive-skills paper eq. 8, ``min ||U R_x - V R_y||^2``
   over the replication matrices of monotone, continuous warping paths). The accumulated cost
   ``R[i, j] = c(i, j) + min(R[i-1, j-1], R[i-1, j], R[i, j-1])`` is computed one anti-diagonal
   ``i + j = k`` at a time (each diagonal in one vectorized operation), so ``n + m - 1`` sequential steps
@@ -15,7 +15,7 @@
   align every sequence to the barycenter and replace each barycenter sample by the mean of the samples
   matched to it; the sum of squared DTW distances never increases.
 * :func:`gtw`: generalized time warping of several sequences at once (Zhou & De la Torre, CVPR 2012;
-  seed 002 eq. 9): minimizes ``sum_i sum_j 1/2 ||V_i^T U_i W_i - V_j^T U_j W_j||^2 + sum_i phi(W_i)``
+  the adaptive-skills paper eq. 9): minimizes ``sum_i sum_j 1/2 ||V_i^T U_i W_i - V_j^T U_j W_j||^2 + sum_i phi(W_i)``
   alternating a spatial projection ``V_i`` (shared PCA or multiset CCA) with Gauss-Newton
   (Levenberg-Marquardt) steps on the warps, coarse to fine (the residuals blurred over the common axis
   at first). Each warp is a nonnegative combination of monotone ramp bases whose weights sum to one,
@@ -242,7 +242,7 @@ def _distance(total, metric):
 
 
 def dtw(x, y, *, x_len=None, y_len=None, metric: str = "sqeuclidean") -> jax.Array:
-    """Exact DTW distance between ``x`` ``(n, D)`` and ``y`` ``(m, D)`` (seed 002 eq. 8).
+    """Exact DTW distance between ``x`` ``(n, D)`` and ``y`` ``(m, D)`` (the adaptive-skills paper eq. 8).
 
     Args:
         x, y: sequences (``(T,)`` is one channel), or batches ``(..., n, D)``, ``(..., m, D)`` whose batch
@@ -662,7 +662,7 @@ def _gtw_core(seqs, lens, reg, kappa, *, length, n_bases, n_iter, n_inner, dim, 
 def gtw(sequences, lengths=None, *, length: int | None = None, n_bases: int = 12, n_iter: int = 10,
         n_inner: int = 5, dim: int | None = None, projection: str = "pca", reg: float = 1e-4,
         kappa: float = 1e-2, smooth: float = 0.03) -> GTWResult:
-    """Generalized time warping of ``m`` sequences onto one common time axis (seed 002 eq. 9).
+    """Generalized time warping of ``m`` sequences onto one common time axis (the adaptive-skills paper eq. 9).
 
     Minimizes over warps ``W_i`` and projections ``V_i``
 

@@ -1,7 +1,7 @@
 """The ``jaxskill`` command.
 
 Subcommands:
-    pipeline     seed 000 end to end on the built-in synthetic human: identification, sEMG map, band
+    pipeline     Zhang et al. 2025 end to end on the built-in synthetic human: identification, sEMG map, band
                  demonstration, DMP, MJX reproduction (10 lb) and generalization (20 lb: original, doubled,
                  tuned stiffness); writes report.md, results.json and the figures
     simulate     write a synthetic perturbation recording (.npz or .csv, and a ROS 2 bag with --bag) of the
@@ -10,7 +10,7 @@ Subcommands:
                  export); writes per-window and per-axis CSV tables, plots and the import report
     fit-dmp      fit a DMP to a trajectory (.csv/.npz, a ROS bag, C3D); writes .npz and the reproduction plot
     tune         tune the elastic-band stiffness profile for a heavier band by gradient through MJX
-    train-pinn   train a TCN-PINN or TCN-MLP impedance estimator (seed 003) on windows; writes an orbax estimator
+    train-pinn   train a TCN-PINN or TCN-MLP impedance estimator (Srivastava 2025) on windows; writes an orbax estimator
     experiments  run the experiments/*.py scripts and collect a summary table of their results.json
     bench        run the benchmarks/*.py scripts
 
@@ -662,7 +662,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "handle and write it as .npz or .csv (by the extension of OUT).")
     s.add_argument("out", help="output file, .npz or .csv")
     s.add_argument("--protocol", choices=["sin2", "pulses"], default="sin2",
-                   help="sin2: seed 000's position perturbations; pulses: seed 003's 8 N force pulses")
+                   help="sin2: Zhang et al.'s position perturbations; pulses: Srivastava's 8 N force pulses")
     s.add_argument("--duration", type=float, default=30.0, help="trial length in s (default 30)")
     s.add_argument("--fs", type=float, default=1000.0, help="sample rate in Hz (default 1000)")
     s.add_argument("--cocontraction", type=float, default=0.3, help="held activation level in [0, 1]")
@@ -681,7 +681,7 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("identify", help="identify endpoint impedance from a recording",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        description=textwrap.fill(
-                                   "Window a perturbation recording (seed 000 or 003 protocol), fit "
+                                   "Window a perturbation recording (the protocol of Zhang et al. 2025 or Srivastava 2025), fit "
                                    "f = M a + B v + K e per window, apply the QC gates and average per axis. "
                                    "Writes into OUT/: windows.csv (per window: onset, axis, sign, M, B, K, r2, "
                                    "cond, accepted), axes.csv (per axis: accepted windows, M, B, K, and the true "
@@ -698,9 +698,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_import_options(i)
     i.set_defaults(func=_identify)
 
-    t = sub.add_parser("train-pinn", help="train a TCN-PINN / TCN-MLP impedance estimator (seed 003)",
+    t = sub.add_parser("train-pinn", help="train a TCN-PINN / TCN-MLP impedance estimator (Srivastava 2025)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-                       description="Train seed 003's estimator of endpoint M, D, K from 245 ms windows of sEMG and "
+                       description="Train Srivastava's estimator of endpoint M, D, K from 245 ms windows of sEMG and "
                                    "kinematics after a force pulse: on a window set (jaxskill.pinn.dataset.save "
                                    "format) or on windows made from synthetic subjects by the thesis's protocol. "
                                    "QC-passed windows are split 80/10/10; every few epochs a checkpoint is written "
@@ -711,11 +711,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--windows", default=None, help="a window set (.npz); default: make one from synthetic subjects")
     t.add_argument("--subjects", type=int, default=4, help="synthetic subjects to make windows from")
     t.add_argument("--small", action="store_true",
-                   help="a small protocol (2 poses x 5 trials + 2 dynamic per subject) instead of seed 003's")
+                   help="a small protocol (2 poses x 5 trials + 2 dynamic per subject) instead of Srivastava's")
     t.add_argument("--kind", choices=["pinn", "mlp"], default="pinn", help="TCN-PINN (37 inputs) or TCN-MLP (25)")
     t.add_argument("--lam", type=float, default=0.4, help="final physics-loss weight lambda (eq. 6); pinn only")
     t.add_argument("--physics", choices=["axis", "row"], default="axis",
-                   help="eq. 8 along the pulse axis (seed 003) or its row form from the 3-D motion (the one that beat "
+                   help="eq. 8 along the pulse axis (Srivastava 2025) or its row form from the 3-D motion (the one that beat "
                         "lambda = 0 at full size on true targets; benchmarks/NOTES.md); pinn only")
     t.add_argument("--targets", choices=["true", "ols"], default="true",
                    help="train on the true impedance or on the per-window OLS estimates")
@@ -726,7 +726,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.set_defaults(func=_train_pinn)
 
-    pl = sub.add_parser("pipeline", help="seed 000 end to end on the built-in synthetic human",
+    pl = sub.add_parser("pipeline", help="Zhang et al. 2025 end to end on the built-in synthetic human",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
                         description="Perturbation experiment -> endpoint impedance identification -> sEMG-to-"
                                     "stiffness map -> elastic-band demonstration (noisy camera path + sEMG) -> "

@@ -4,10 +4,10 @@ Every function acts on ONE robot (vmap over robots, time steps or targets), is p
 in float32 by default and keeps float64 under x64 (the output dtype follows the state arguments; gains
 are cast to it).
 
-* Admittance (seed 000 eq. 10): ``B_d (xdot - xdot_d) + K_d (x - x_d) = f_ext``, integrated by
+* Admittance (Zhang et al. 2025 eq. 10): ``B_d (xdot - xdot_d) + K_d (x - x_d) = f_ext``, integrated by
   :func:`admittance_step` with explicit Euler; the resulting ``x`` is the commanded reference that an
   inner position servo tracks. :func:`admittance_damping` gives ``B_d`` for a damping ratio.
-* Joint-space impedance (seed 001 eq. 14-19), :func:`joint_impedance_torque`:
+* Joint-space impedance (the multimodal HSMM paper eq. 14-19), :func:`joint_impedance_torque`:
 
       ``tau_cmd = K_j (q* - q) + D (qdot* - qdot) + J^T F* + tau_dyn``
 
@@ -17,7 +17,7 @@ are cast to it).
   joints, so a diagonal joint matrix of task-space gains is dimensionally inconsistent unless ``J`` is
   square. Here the Cartesian damping is mapped to the joints exactly like the stiffness in eq. 17:
   ``D = J^T diag(sigma * sqrt(k)) J`` (:func:`joint_damping_matrix`).
-* Cartesian impedance (seed 003 eq. 1) with a null-space posture task and gravity compensation,
+* Cartesian impedance (Srivastava 2025 eq. 1) with a null-space posture task and gravity compensation,
   :func:`cartesian_impedance_torque`:
 
       ``tau = J^T (-K e - D xdot) + (I - J^T (J^+)^T) (-k_null (q - q_null) - d_null qdot) + g``.
@@ -144,7 +144,7 @@ def _gram_solve(jac: jax.Array, damping: jax.Array, rhs: jax.Array) -> jax.Array
 
 
 def damped_pinv(jac, damping=1e-3) -> Float[Array, "n m"]:
-    """Damped pseudo-inverse ``J^+ = J^T (J J^T + damping I)^-1`` (seed 001 eq. 16, damping 0.001).
+    """Damped pseudo-inverse ``J^+ = J^T (J J^T + damping I)^-1`` (the multimodal HSMM paper eq. 16, damping 0.001).
 
     Args:
         jac: ``(m, n)`` Jacobian (task rows, joint columns).
@@ -167,7 +167,7 @@ def _null_project(jac: jax.Array, damping: jax.Array, tau: jax.Array) -> jax.Arr
 
 
 # ---------------------------------------------------------------------------------------------------
-# admittance (seed 000 eq. 10)
+# admittance (Zhang et al. 2025 eq. 10)
 
 
 def admittance_damping(stiffness, ratio, mass) -> Array:
@@ -209,7 +209,7 @@ def admittance_damping(stiffness, ratio, mass) -> Array:
 def admittance_step(x, x_des, xdot_des, f_ext, stiffness, damping, dt):
     """One explicit-Euler step of the admittance ``B (xdot - xdot_des) + K (x - x_des) = f_ext``.
 
-    Seed 000 eq. 10 solved for the velocity, ``xdot = xdot_des + B^-1 (f_ext - K (x - x_des))``, then
+    Zhang et al. 2025 eq. 10 solved for the velocity, ``xdot = xdot_des + B^-1 (f_ext - K (x - x_des))``, then
     ``x_next = x + dt xdot``. ``x`` is the commanded reference that an inner position servo tracks, so
     the measured external force ``f_ext`` shapes the motion. Explicit Euler is stable for
     ``dt < 2 B / K`` per axis (non-oscillatory below ``B / K``).
@@ -248,11 +248,11 @@ def admittance_step(x, x_des, xdot_des, f_ext, stiffness, damping, dt):
 
 
 # ---------------------------------------------------------------------------------------------------
-# joint-space impedance (seed 001 eq. 14-19)
+# joint-space impedance (the multimodal HSMM paper eq. 14-19)
 
 
 def joint_stiffness_matrix(jac, k) -> Float[Array, "n n"]:
-    """Joint stiffness ``K_j = J^T diag(k) J`` (seed 001 eq. 17).
+    """Joint stiffness ``K_j = J^T diag(k) J`` (the multimodal HSMM paper eq. 17).
 
     Args:
         jac: ``(m, n)`` Jacobian.
@@ -267,9 +267,9 @@ def joint_stiffness_matrix(jac, k) -> Float[Array, "n n"]:
 
 
 def joint_damping_matrix(jac, k, sigma) -> Float[Array, "n n"]:
-    """Joint damping ``D = J^T diag(sigma sqrt(k)) J`` (seed 001 eq. 18-19, mapped like eq. 17).
+    """Joint damping ``D = J^T diag(sigma sqrt(k)) J`` (the multimodal HSMM paper eq. 18-19, mapped like eq. 17).
 
-    Seed 001 writes ``D = diag(d_i)`` with ``d_i = sigma_i sqrt(k_i)``; the ``d_i`` are task-space gains
+    The multimodal HSMM paper writes ``D = diag(d_i)`` with ``d_i = sigma_i sqrt(k_i)``; the ``d_i`` are task-space gains
     (one per entry of ``k``), so they are mapped to the joints through the Jacobian as the stiffness is.
 
     Args:
@@ -291,7 +291,7 @@ def joint_damping_matrix(jac, k, sigma) -> Float[Array, "n n"]:
 
 def joint_impedance_torque(q, qdot, q_des, xdot_des, jac, k, sigma, f_ff=None, tau_dyn=None,
                            damping=1e-3) -> Float[Array, " n"]:
-    """Joint-space impedance torque of seed 001 eq. 14-19.
+    """Joint-space impedance torque of the multimodal HSMM paper eq. 14-19.
 
     ``tau = K_j (q_des - q) + D (qdot* - qdot) + J^T f_ff + tau_dyn`` with ``qdot* = J^+ xdot_des``
     (eq. 15-16), ``K_j = J^T diag(k) J`` (eq. 17) and ``D = J^T diag(sigma sqrt(k)) J`` (eq. 18-19, see
@@ -305,7 +305,7 @@ def joint_impedance_torque(q, qdot, q_des, xdot_des, jac, k, sigma, f_ff=None, t
         jac: ``(m, n)`` Jacobian at ``q``.
         k: task stiffness ``>= 0``, scalar or ``(m,)`` (N/m).
         sigma: damping factor ``>= 0``, scalar or ``(m,)`` (sqrt(kg)).
-        f_ff: ``(m,)`` feed-forward task force ``F*`` (N); None: no feed-forward term (seed 001's
+        f_ff: ``(m,)`` feed-forward task force ``F*`` (N); None: no feed-forward term (the multimodal HSMM paper's
             "condition 2").
         tau_dyn: ``(n,)`` dynamics compensation (gravity, Coriolis) in N m; None: zeros.
         damping: pseudo-inverse damping of eq. 16 (0.001).
@@ -339,7 +339,7 @@ def joint_impedance_torque(q, qdot, q_des, xdot_des, jac, k, sigma, f_ff=None, t
 
 
 # ---------------------------------------------------------------------------------------------------
-# Cartesian impedance (seed 003 eq. 1)
+# Cartesian impedance (Srivastava 2025 eq. 1)
 
 
 def _is_zero(x) -> bool:
@@ -348,7 +348,7 @@ def _is_zero(x) -> bool:
 
 def cartesian_impedance_torque(jac, pos_err, xdot, stiffness, damping, q=None, q_null=None, k_null=0.0,
                                d_null=0.0, gravity=None, null_damping=1e-3, *, qdot=None) -> Float[Array, " n"]:
-    """Cartesian impedance torque with null-space posture and gravity terms (seed 003 eq. 1).
+    """Cartesian impedance torque with null-space posture and gravity terms (Srivastava 2025 eq. 1).
 
     ``tau = J^T (-K e - D xdot) + (I - J^T (J^+)^T) (-k_null (q - q_null) - d_null qdot) + g``, with
     ``J^+ = damped_pinv(jac, null_damping)``. The projector removes the part of the posture torque that

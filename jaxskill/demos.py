@@ -1,9 +1,9 @@
 """Synthetic demonstrations of the source documents' tasks, from the synthetic human.
 
-:func:`pushing_demonstrations` is seed 001's push-push task: the hand approaches a spring-loaded button,
+:func:`pushing_demonstrations` is the multimodal HSMM paper's push-push task: the hand approaches a spring-loaded button,
 pushes it to depth, backs off, moves on to a free bottle and pushes it along the table, then retreats.
 Per demonstration the segment durations vary; the stiffness comes from the subject's sEMG (activation
-rises ahead of each push, the sEMG is synthesized, processed by seed 000's pipeline and mapped with the
+rises ahead of each push, the sEMG is synthesized, processed by Zhang et al.'s pipeline and mapped with the
 subject's K = T_K S + K0), so it is low near the targets and high while pushing, as is the force.
 """
 
@@ -75,14 +75,14 @@ _BOTTLE = dict(contact=0.35, friction=2.5, mass=0.6)
 
 def pushing_demonstrations(key, n_demos: int = 15, *, dt: float = 0.01, emg_fs: float = 1000.0,
                            jitter: float = 0.15, arm: human.HumanArm | None = None) -> Demonstrations:
-    """Seed 001's push-push demonstrations in the table plane, padded to one length.
+    """The multimodal HSMM paper's push-push demonstrations in the table plane, padded to one length.
 
     ``position`` and ``velocity`` are ``(M, T, 2)`` (x along the push, y sideways); ``stiffness`` and
     ``force`` are ``(M, T, 1)`` along the push.
 
     Args:
         key: PRNG key.
-        n_demos: number of demonstrations (15 in seed 001).
+        n_demos: number of demonstrations (15 in the multimodal HSMM paper).
         dt: sample period of the demonstrations, s.
         emg_fs: sEMG synthesis rate, Hz.
         jitter: relative spread of each segment's duration.
@@ -115,7 +115,7 @@ def _push_demonstrator(key, arm, q, emg_fs):
 
 @eqx.filter_jit
 def _emg_stiffness_level(key, arm, activation, emg_fs, rest_lvl, mvic_lvl):
-    """Smoothed activation -> synthesized sEMG -> seed 000's normalized envelope ``S`` (and the activation)."""
+    """Smoothed activation -> synthesized sEMG -> Zhang et al.'s normalized envelope ``S`` (and the activation)."""
     act = jnp.clip(signals.sosfiltfilt(signals.butter(2, 2.0, emg_fs), activation), 0.0, 1.0)
     emg = human.synthesize_emg(key, arm, act, emg_fs)
     return signals.emg_envelope(emg, emg_fs, pipeline="zhang2025", rest=rest_lvl, mvic=mvic_lvl), act
@@ -170,11 +170,11 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
 def loaded_demonstration(key, path, load, dt: float, *, arm: human.HumanArm | None = None, rest: float = 0.1,
                          peak: float = 0.7, lead: float = 0.15, emg_fs: float = 1000.0,
                          camera_noise: float = 0.003, emg_map=None) -> Demonstrations:
-    """One demonstration in which the demonstrator stiffens with the task's load (seed 000's elastic band).
+    """One demonstration in which the demonstrator stiffens with the task's load (Zhang et al.'s elastic band).
 
     The co-contraction follows the load, ``rest + (peak - rest) * load / max(load)``, a ``lead`` s ahead
-    (people stiffen in anticipation); the sEMG is synthesized from it and processed by seed 000's
-    pipeline, and the subject's per-axis map K = T_K S + K0 at the seed-000 posture gives the
+    (people stiffen in anticipation); the sEMG is synthesized from it and processed by Zhang et al.'s
+    pipeline, and the subject's per-axis map K = T_K S + K0 at the Zhang et al. 2025 posture gives the
     endpoint stiffness (X, Y, Z). The hand path is seen by a skeleton-tracking camera: white noise of
     ``camera_noise`` m (a Kinect v2's palm joint is ~mm-noisy).
 

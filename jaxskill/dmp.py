@@ -1,28 +1,28 @@
 """Discrete dynamic movement primitives for motion and stiffness, in JAX.
 
-All three formulations share the canonical system ``s(t) = exp(-alpha_z t / tau)`` (seed 000 eq. 2,
-seed 002 eq. 12; ``s(tau) = 0.01``) and a critically damped transformation system written for the
+All three formulations share the canonical system ``s(t) = exp(-alpha_z t / tau)`` (Zhang et al. 2025 eq. 2,
+the adaptive-skills paper eq. 12; ``s(tau) = 0.01``) and a critically damped transformation system written for the
 position ``x`` of each channel as
 
     ``tau^2 xdd = K (g - x) - D tau xd + A(s)``,  with ``D = 2 sqrt(K)``,
 
 where the forcing acceleration ``A`` differs:
 
-* ``"park"`` (seed 000 eq. 1, Park et al. 2008): ``A = -K (g - x0) s + K f(s)``;
-* ``"ijspeert"`` (seed 002 eq. 10): ``A = (g - x0) f(s)``; the forcing term vanishes when the start
+* ``"park"`` (Zhang et al. 2025 eq. 1, Park et al. 2008): ``A = -K (g - x0) s + K f(s)``;
+* ``"ijspeert"`` (the adaptive-skills paper eq. 10): ``A = (g - x0) f(s)``; the forcing term vanishes when the start
   equals the goal;
 * ``"movement_primitives"``: the ``DMP`` class of the movement_primitives package: ``K = 156.25``
   (alpha_y = 25, beta_y = 6.25), ``A = f(s)``, derivatives by ``numpy.gradient`` with zero final velocity
   and acceleration, one ridge solve through a pseudo-inverse, and its Euler (1 ms sub-steps) and RK4
   integrators, so trajectories match that package.
 
-``f(s) = s sum_i w_i psi_i(s) / sum_i psi_i(s)`` (seed 002 eq. 13-14; seed 000 eq. 3 with the phase
+``f(s) = s sum_i w_i psi_i(s) / sum_i psi_i(s)`` (the adaptive-skills paper eq. 13-14; Zhang et al. 2025 eq. 3 with the phase
 factor that makes the forcing term vanish at the goal), ``psi_i(s) = exp(-h_i (s - c_i)^2)``, centres at
-equally spaced times, widths so that neighbouring kernels overlap at 0.8. Seed 000's eq. 4 divides the
+equally spaced times, widths so that neighbouring kernels overlap at 0.8. Zhang et al.'s eq. 4 divides the
 target by ``(g - x0)``, which belongs to the Ijspeert form; for the Park form the consistent target is
 ``f = (tau^2 xdd + D tau xd - K (g - x)) / K + (g - x0) s``, used here.
 
-A demonstration of motion and stiffness is one multi-channel DMP (seed 002 eq. 18-20): channels share
+A demonstration of motion and stiffness is one multi-channel DMP (the adaptive-skills paper eq. 18-20): channels share
 the phase, so they stay synchronized under any change of duration.
 """
 
@@ -134,7 +134,7 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
         formulation: ``"park"``, ``"ijspeert"`` or ``"movement_primitives"``.
         reg: ridge regularization (>= 0).
         method: ``"ridge"`` (one regularized least-squares solve for all kernels) or ``"lwr"``
-            (locally weighted regression, seed 000: each weight fitted independently with its kernel as
+            (locally weighted regression, Zhang et al. 2025: each weight fitted independently with its kernel as
             the weighting).
         stiffness: transformation-system ``K`` (default 156.25, movement_primitives' alpha_y * beta_y;
             ignored for that formulation).
@@ -213,7 +213,7 @@ def scale_channels(dmp: DMP, factor, channels=None) -> DMP:
     """Scale channels (e.g. the stiffness channels) by ``factor``: start, goal and shape together.
 
     The rolled-out channel becomes ``factor`` times the original (the transformation system is linear),
-    seed 000's generalization by a stiffness scale.
+    Zhang et al.'s generalization by a stiffness scale.
     """
     factor = jnp.asarray(factor, dmp.goal.dtype)
     mask = jnp.ones(dmp.goal.shape, bool) if channels is None else jnp.zeros(dmp.goal.shape, bool).at[

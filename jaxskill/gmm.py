@@ -6,7 +6,7 @@
   initialization. Jit-able with fixed shapes and vmappable over datasets.
 * :func:`gmr`: the conditional distribution of the output dimensions given the inputs, mean
   ``sum_k h_k (mu_o + S_oi S_ii^-1 (x - mu_i))`` and covariance by the law of total covariance
-  (seed 001 eq. 8-10 with the GMM responsibilities as ``h``).
+  (the multimodal HSMM paper eq. 8-10 with the GMM responsibilities as ``h``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Hidden semi-Markov models with Gaussian durations, and HSMM-GMR (seed 001 eq. 1-13).
+"""Hidden semi-Markov models with Gaussian durations, and HSMM-GMR (the multimodal HSMM paper eq. 1-13).
 
 Model (eq. 1): initial probabilities ``pi``, transitions ``a_ij`` between different states (no
 self-loops), Gaussian durations ``N(d; mu_D, sigma_D)`` on ``d = 1..t_max`` samples (eq. 2, normalized
@@ -10,7 +10,7 @@ i ends at t)``::
     alpha_{i,t} = pi_i p_i(t) prod_{s<=t} N_i(x_s)
                   + sum_{d=1}^{min(t_max, t-1)} sum_j alpha_{j,t-d} a_{j,i} p_i(d) prod_{s=t-d+1}^t N_i(x_s)
 
-Seed 001 eq. 12-13 write the second line and start the recursion with ``alpha_{i,1} = pi_i N_i(x_1)``;
+The multimodal HSMM paper eq. 12-13 write the second line and start the recursion with ``alpha_{i,1} = pi_i N_i(x_1)``;
 the first line is the exact initial-segment term (it reduces to eq. 13 at t = 1 up to ``p_i(1)``), and
 the brute-force test checks this definition. ``h_{i,t}`` (eq. 11) normalizes ``alpha`` over states.
 
@@ -18,7 +18,7 @@ the brute-force test checks this definition. ``h_{i,t}`` (eq. 11) normalizes ``a
 transition structure over several demonstrations with masks, then reads the durations off the state
 occupancy (run lengths of the most likely state), and removes the self-loops, as is usual for HSMMs
 learned from few demonstrations. :func:`hsmm_gmr` gives eq. 8-10; :func:`fit_modalities` trains the
-separate models ``P(x, xd)``, ``P(x, k)``, ``P(x, F)`` of seed 001 in one call.
+separate models ``P(x, xd)``, ``P(x, k)``, ``P(x, F)`` of the multimodal HSMM paper in one call.
 """
 
 from __future__ import annotations
@@ -295,7 +295,7 @@ def _run_length_stats(state, mask, k, dtype):
 
 
 def fit_modalities(key, x, modalities: dict, n_states: int, **kwargs) -> dict:
-    """Seed 001's separate models: one HSMM on ``[x, m]`` for each modality ``m`` (e.g. velocity,
+    """The multimodal HSMM paper's separate models: one HSMM on ``[x, m]`` for each modality ``m`` (e.g. velocity,
     stiffness, force). ``x`` is ``(M, T, dx)``, each modality ``(M, T, dm)``; returns name -> HSMM."""
     x = as_float_array("x", x, min_ndim=3)
     out = {}

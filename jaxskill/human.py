@@ -1,7 +1,7 @@
 """Synthetic humans: a 5-DOF arm with posture- and co-contraction-dependent endpoint impedance.
 
 The arm has three shoulder joints (flexion, abduction, internal rotation), the elbow (flexion) and the
-forearm (pronation), as captured in seed 003 (section II-A.1). Its endpoint impedance is obtained from
+forearm (pronation), as captured in Srivastava 2025 (section II-A.1). Its endpoint impedance is obtained from
 joint-space quantities through the arm Jacobian ``J`` (3 x 5) at the grip point:
 
 * stiffness by compliance mapping for the redundant arm, ``K_e = (J K_q^{-1} J^T)^{-1}``;
@@ -11,9 +11,9 @@ joint-space quantities through the arm Jacobian ``J`` (3 x 5) at the grip point:
 
 Joint stiffness and damping rise linearly with the co-contraction level ``c`` in [0, 1]:
 ``K_q(c) = K_rest + c K_gain`` (diagonal plus a shoulder-elbow term for the bi-articular muscles).
-Defaults are calibrated so that the population-mean subject in the seed-000 posture reproduces the
-magnitudes and trends of seed 000 Table 1 (X and Y above Z, K about linear over 10/30/50 %
-activation), and its diagonal M, D, K over six static poses lie inside seed 003 Appendix B's ranges.
+Defaults are calibrated so that the population-mean subject in the Zhang et al. 2025 posture reproduces the
+magnitudes and trends of Zhang et al. 2025 Table 1 (X and Y above Z, K about linear over 10/30/50 %
+activation), and its diagonal M, D, K over six static poses lie inside Srivastava 2025 Appendix B's ranges.
 
 Coordinates: shoulder at the origin, x forward, y to the subject's left, z up; a right arm.
 """
@@ -56,11 +56,11 @@ __all__ = [
     "POSES_SRIVASTAVA2025",
 ]
 
-# Posture of seed 000's impedance experiment (hand on the UR5 tool in front of the chest), rad:
+# Posture of Zhang et al.'s impedance experiment (hand on the UR5 tool in front of the chest), rad:
 # shoulder flexion, abduction, internal rotation, elbow flexion, pronation.
 POSTURE_ZHANG2025 = np.array([0.717, 0.086, 0.505, 1.258, 0.106])
 
-# Six static poses spanning the workspace, in the spirit of seed 003 Fig. 6 (the thesis gives photos,
+# Six static poses spanning the workspace, in the spirit of Srivastava 2025 Fig. 6 (the thesis gives photos,
 # not angles): near/far, left/right, low/high hand positions.
 POSES_SRIVASTAVA2025 = np.array([
     [0.60, 0.20, 0.40, 1.50, 0.0],
@@ -128,8 +128,8 @@ _HEIGHT = (1.75, 0.07)  # m
 _MASS = (72.0, 10.0)  # kg
 # Joint stiffness gain per unit co-contraction (N m/rad): shoulder flexion, abduction, internal rotation,
 # elbow, pronation. Rest stiffness is a fixed fraction of the gain, so endpoint K is linear in c
-# (seed 000 eq. 8); damping is stiffness times a time constant. Fitted once (least squares on log
-# values) to seed 000 Table 1 at POSTURE_ZHANG2025, under seed 003 Appendix B's ranges at the six poses.
+# (Zhang et al. 2025 eq. 8); damping is stiffness times a time constant. Fitted once (least squares on log
+# values) to Zhang et al. 2025 Table 1 at POSTURE_ZHANG2025, under Srivastava 2025 Appendix B's ranges at the six poses.
 _K_GAIN = np.array([194.0, 225.0, 246.0, 43.3, 16.3])
 _K_REST = 0.141 * _K_GAIN
 _B_GAIN = 0.0534 * _K_GAIN
@@ -308,7 +308,7 @@ def endpoint_impedance(arm: HumanArm, q, cocontraction) -> Impedance:
         arm: one :class:`HumanArm` (vmap for a population).
         q: joint angles ``(5,)`` in rad: shoulder flexion, abduction, internal rotation, elbow
             flexion, forearm pronation.
-        cocontraction: scalar level in [0, 1] (fraction of MVIC, seed 003 eq. 3).
+        cocontraction: scalar level in [0, 1] (fraction of MVIC, Srivastava 2025 eq. 3).
 
     Returns:
         :class:`Impedance` with ``M`` (kg), ``B`` (N s/m), ``K`` (N/m), each ``(3, 3)``.
@@ -355,9 +355,9 @@ def impedance_slope(arm: HumanArm, q, cocontraction) -> Impedance:
 def directional_impedance(imp: Impedance):
     """Per-axis impedance seen when the hand is pushed along one axis and free in the others.
 
-    A force perturbation through a compliant robot (seed 003) lets the hand move off the pushed axis,
+    A force perturbation through a compliant robot (Srivastava 2025) lets the hand move off the pushed axis,
     so a per-axis fit measures ``1 / (X^{-1})_ii`` rather than ``X_ii`` (exact for K in the quasi-static
-    limit; the same mapping is applied to M and B). A stiff position perturbation (seed 000) holds the
+    limit; the same mapping is applied to M and B). A stiff position perturbation (Zhang et al. 2025) holds the
     other axes, and the per-axis fit measures the diagonal ``X_ii``.
 
     Returns:
@@ -410,9 +410,9 @@ def synthesize_emg(key, arm: HumanArm, activation, fs: float, *, mains: float = 
 class RobotRig(eqx.Module):
     """The robot side of a perturbation experiment (static configuration).
 
-    Position protocol (seed 000, UR5 in position mode): a stiff servo (``servo_stiffness`` N/m,
+    Position protocol (Zhang et al. 2025, UR5 in position mode): a stiff servo (``servo_stiffness`` N/m,
     ``servo_damping_ratio``) with acceleration feed-forward tracks the commanded displacement.
-    Force protocol (seed 003, iiwa in Cartesian impedance): translational stiffness ``~0``
+    Force protocol (Srivastava 2025, iiwa in Cartesian impedance): translational stiffness ``~0``
     (``impedance_stiffness`` N/m) and ``damping_ratio`` 0.9, plus the commanded force pulses.
     ``mass`` is the robot's apparent mass at the handle (kg), after its inertia compensation.
     """
@@ -427,7 +427,7 @@ class RobotRig(eqx.Module):
 class SensorNoise(eqx.Module):
     """Measurement noise: white force noise (N RMS, an FT-300-class sensor) and a constant force
     offset (N, per axis, drawn per trial); white position noise (m RMS; the endpoint comes from the
-    robot's joint encoders, seed 000 section 3.1)."""
+    robot's joint encoders, Zhang et al. 2025 section 3.1)."""
 
     force: float = eqx.field(static=True, default=0.1)
     force_offset: float = eqx.field(static=True, default=0.2)
@@ -521,7 +521,7 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
         emg_fs: sEMG rate in Hz (default: the schedule's rate).
         rig: robot configuration.
         noise: sensor noise.
-        path: for a dynamic trial (seed 003's movement trials), the hand's reference path ``(T, 3)`` in m
+        path: for a dynamic trial (Srivastava's movement trials), the hand's reference path ``(T, 3)`` in m
             relative to the start, on the schedule's clock. The subject's feed-forward makes the
             unperturbed hand follow it exactly (it supplies the mass times the path's acceleration and
             cancels the robot's spring and damper along it), so the perturbed motion is the path plus the

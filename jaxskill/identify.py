@@ -1,16 +1,16 @@
 """Endpoint-impedance identification from perturbation experiments, and the wrist tools.
 
 * :func:`fit_impedance`: batched weighted ordinary least squares of one axis,
-  ``f = M a + B v + K e (+ offset)`` (seed 003 eq. 4, seed 000 eq. 6), or ``f = B v + K e`` (seed 000
+  ``f = M a + B v + K e (+ offset)`` (Srivastava 2025 eq. 4, Zhang et al. 2025 eq. 6), or ``f = B v + K e`` (Zhang et al. 2025
   eq. 7), or ``f = K e``, with fit quality, conditioning and flags for windows that cannot be solved.
-* :func:`qc_gates`: seed 003's quality gates (non-positive parameters, peak force < 0.8 N, peak
+* :func:`qc_gates`: Srivastava's quality gates (non-positive parameters, peak force < 0.8 N, peak
   displacement < 2 mm).
 * :func:`detect_onsets`, :func:`extract_windows`, :func:`perturbation_windows`: the windowing of
-  both protocols (seed 003: 15 ms guard, 260 ms window, 25 ms pre-onset baseline, projection on the
-  signed axis, 200 Hz; seed 000: the first 200 ms of each cycle).
+  both protocols (Srivastava 2025: 15 ms guard, 260 ms window, 25 ms pre-onset baseline, projection on the
+  signed axis, 200 Hz; Zhang et al. 2025: the first 200 ms of each cycle).
 * :func:`identify`: all of it for one recording, with a per-axis summary.
-* :func:`fit_emg_stiffness`: ``K = T_K S + K0`` per axis (seed 000 eq. 8).
-* Wrist (seed 004): :func:`wrist_angles` (eq. 1), :func:`wrench_to_wrist` (eq. 2-3),
+* :func:`fit_emg_stiffness`: ``K = T_K S + K0`` per axis (Zhang et al. 2025 eq. 8).
+* Wrist (the wrist-stiffness paper): :func:`wrist_angles` (eq. 1), :func:`wrench_to_wrist` (eq. 2-3),
   :func:`fit_joint_impedance` (eq. 6-7) with a per-period mean torque.
 """
 
@@ -153,7 +153,7 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
     Args:
         force: ``(..., T)`` force along the perturbation axis, N.
         acc, vel, disp: ``(..., T)`` acceleration (m/s^2), velocity (m/s) and displacement (m) along it.
-        model: ``"mbk"`` (seed 003 eq. 4 / seed 000 eq. 6), ``"bk"`` (seed 000 eq. 7) or ``"k"``.
+        model: ``"mbk"`` (Srivastava 2025 eq. 4 / Zhang et al. 2025 eq. 6), ``"bk"`` (Zhang et al. 2025 eq. 7) or ``"k"``.
         mask: optional ``(..., T)`` boolean; False samples are ignored (padding, gaps).
         fit_offset: also fit a constant force ``c`` (use when the baseline was not removed).
         max_cond: condition number above which a window is flagged as not well posed.
@@ -217,7 +217,7 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
 
 def qc_gates(fit: ImpedanceFit, force, disp, *, model: str = "mbk", mask=None,
              min_peak_force: float = 0.8, min_peak_disp: float = 0.002) -> Bool[Array, "..."]:
-    """Seed 003's quality gates as a boolean mask of accepted windows ``(...)``.
+    """Srivastava's quality gates as a boolean mask of accepted windows ``(...)``.
 
     A window passes when it is well posed, every fitted parameter of ``model`` is positive, the peak
     ``|force|`` reaches ``min_peak_force`` N and the peak ``|disp|`` reaches ``min_peak_disp`` m.
@@ -320,14 +320,14 @@ class Windows(eqx.Module):
 
 # Per-protocol defaults: analysis rate, window start after onset and length, baseline, filters.
 PROTOCOLS = {
-    # seed 000: first 200 ms of each 1 s cycle at the native rate; moving-average smoothing of force and
+    # Zhang et al. 2025: first 200 ms of each 1 s cycle at the native rate; moving-average smoothing of force and
     # position (a Savitzky-Golay fit of the same span, which also gives velocity and acceleration).
     # eq. 11 starts with a step in acceleration, which any smoothing filter smears over half its
     # span, so the window starts half a filter span (8 ms) after the onset and ends at 200 ms. The 15 ms
     # span balances the filter's curvature bias (longer) against acceleration noise (shorter); both
     # bias the regression (measured in benchmarks/NOTES.md).
     "sin2": dict(rate=None, guard=0.008, window=0.192, baseline=0.025, lowpass=None, savgol=0.015),
-    # seed 003: 200 Hz, 15 ms guard, 260 ms window, 25 ms baseline, 4th-order 18 Hz low-pass, 3rd-order
+    # Srivastava 2025: 200 Hz, 15 ms guard, 260 ms window, 25 ms baseline, 4th-order 18 Hz low-pass, 3rd-order
     # Savitzky-Golay derivatives.
     "pulses": dict(rate=200.0, guard=0.015, window=0.26, baseline=0.025, lowpass=18.0, savgol=0.045),
 }
@@ -335,7 +335,7 @@ PROTOCOLS = {
 
 def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0.0, project: bool = True,
                          **overrides) -> Windows:
-    """Cut a recording into baseline-corrected, axis-projected windows (seed 000 / seed 003).
+    """Cut a recording into baseline-corrected, axis-projected windows (Zhang et al. 2025 / Srivastava 2025).
 
     Steps: optional resampling to the protocol rate; zero-phase low-pass of force and position with the
     same filter (so both carry identical filtering and the regression stays unbiased); Savitzky-Golay
@@ -346,7 +346,7 @@ def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0
     Args:
         rec: a :class:`jaxskill.io.Recording` with events (``event_time``, ``event_axis``, ``event_sign``).
         protocol: ``"sin2"`` or ``"pulses"`` (default: ``rec.protocol``).
-        discard: windows whose onset is before this time (s) are marked invalid (seed 000 drops 5 s).
+        discard: windows whose onset is before this time (s) are marked invalid (Zhang et al. 2025 drops 5 s).
         project: False keeps all three axes: the window arrays are then ``(n, L, 3)`` (for
             :func:`identify_coupled`).
         **overrides: any of ``rate``, ``guard``, ``window``, ``baseline``, ``lowpass``, ``savgol``.
@@ -427,7 +427,7 @@ def identify(rec, *, protocol: str | None = None, model: str = "mbk", discard: f
 
     Args:
         rec: recording with events (see :func:`perturbation_windows`).
-        protocol: ``"sin2"`` (seed 000) or ``"pulses"`` (seed 003); default ``rec.protocol``.
+        protocol: ``"sin2"`` (Zhang et al. 2025) or ``"pulses"`` (Srivastava 2025); default ``rec.protocol``.
         model: ``"mbk"``, ``"bk"`` or ``"k"``.
         discard: ignore onsets before this time, s.
         min_peak_force, min_peak_disp: QC gates (N, m).
@@ -466,7 +466,7 @@ def identify_coupled(rec, *, protocol: str | None = None, discard: float = 0.0, 
     """The coupled model ``f = M a + B v + K x`` with full 3x3 matrices, fitted by least squares over the
     samples of every valid window at once (all perturbation directions excite all axes).
 
-    Seed 000 (section 2.2) decouples the axes because a coupled fit needs more data; pooling the
+    Zhang et al. 2025 (section 2.2) decouples the axes because a coupled fit needs more data; pooling the
     windows of a whole trial provides it. Use it when the robot lets the hand move off the perturbed
     axis (force pulses through a compliant controller), where per-axis fits mix in the coupling.
     """
@@ -486,7 +486,7 @@ def identify_coupled(rec, *, protocol: str | None = None, discard: float = 0.0, 
 
 
 class EmgStiffnessMap(eqx.Module):
-    """``K = T_K S + K0`` per axis (seed 000 eq. 8): ``T_K``, ``K0`` ``(..., 3)`` in N/m, ``r2`` ``(..., 3)``."""
+    """``K = T_K S + K0`` per axis (Zhang et al. 2025 eq. 8): ``T_K``, ``K0`` ``(..., 3)`` in N/m, ``r2`` ``(..., 3)``."""
 
     T_K: Float[Array, "... 3"]
     K0: Float[Array, "... 3"]
@@ -498,7 +498,7 @@ class EmgStiffnessMap(eqx.Module):
 
 
 def fit_emg_stiffness(S, K, mask=None) -> EmgStiffnessMap:
-    """Least-squares line ``K_axis = T_K S + K0`` for each of the 3 axes (seed 000 eq. 8, Table 2).
+    """Least-squares line ``K_axis = T_K S + K0`` for each of the 3 axes (Zhang et al. 2025 eq. 8, Table 2).
 
     Args:
         S: ``(..., n)`` preprocessed sEMG level of each observation (e.g. per trial or window).
@@ -528,11 +528,11 @@ def fit_emg_stiffness(S, K, mask=None) -> EmgStiffnessMap:
     return EmgStiffnessMap(T_K=fit.K, K0=fit.offset, r2=fit.r2)
 
 
-# --------------------------------------------------------------------------- wrist (seed 004)
+# --------------------------------------------------------------------------- wrist (the wrist-stiffness paper)
 
 
 def wrist_angles(R) -> Float[Array, "... 3"]:
-    """Wrist angles ``[q_RU, q_FE, q_PS]`` (rad) from the hand rotation ``R`` ``(..., 3, 3)`` (seed 004 eq. 1).
+    """Wrist angles ``[q_RU, q_FE, q_PS]`` (rad) from the hand rotation ``R`` ``(..., 3, 3)`` (the wrist-stiffness paper eq. 1).
 
     ``q_RU = atan2(R13, R11)``, ``q_FE = arcsin(-R12)``, ``q_PS = atan2(-R32, R22)``: the sequence
     ``R = R_x(-q_PS) R_z(q_FE) R_y(q_RU)`` (PS most proximal, RU most distal).
@@ -553,7 +553,7 @@ def _skew(v):
 
 
 def wrench_to_wrist(wrench, R, R0, delta) -> Float[Array, "... 6"]:
-    """Loadcell wrench ``[F, T]`` ``(..., 6)`` to wrist coordinates (seed 004 eq. 2).
+    """Loadcell wrench ``[F, T]`` ``(..., 6)`` to wrist coordinates (the wrist-stiffness paper eq. 2).
 
     ``F_W = R R0 F_L`` and ``T_W = R R0 [delta x] F_L + R R0 T_L``, with ``R`` ``(..., 3, 3)`` the hand
     rotation, ``R0`` ``(3, 3)`` the loadcell-to-hand rotation and ``delta`` ``(3,)`` the loadcell-to-hand
@@ -577,7 +577,7 @@ def wrench_to_wrist(wrench, R, R0, delta) -> Float[Array, "... 6"]:
 
 
 class JointImpedanceFit(eqx.Module):
-    """Seed 004 eq. 6 / 7 result: ``k`` (N m/rad), ``b`` (N m s/rad; 0 for eq. 7), ``t_avg`` ``(..., P)``
+    """The wrist-stiffness paper eq. 6 / 7 result: ``k`` (N m/rad), ``b`` (N m s/rad; 0 for eq. 7), ``t_avg`` ``(..., P)``
     the mean torque of each period (N m), ``r2`` and ``well_posed`` flags (batch shape ``(...)``)."""
 
     k: Float[Array, "..."]
@@ -588,7 +588,7 @@ class JointImpedanceFit(eqx.Module):
 
 
 def fit_joint_impedance(torque, q, qdot=None, *, period: int | None = None) -> JointImpedanceFit:
-    """Joint stiffness (and damping) from torque and angle, seed 004 eq. 6 (with ``qdot``) or eq. 7.
+    """Joint stiffness (and damping) from torque and angle, the wrist-stiffness paper eq. 6 (with ``qdot``) or eq. 7.
 
     ``T_i = T_avg + k q_i (+ b qdot_i)``, where ``T_avg`` is the mean torque over one period of the
     movement (it absorbs the overlaid torque ``T_0`` and ``k q_0``). With ``period`` (samples), each

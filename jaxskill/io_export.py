@@ -1,7 +1,7 @@
 """Write a :class:`jaxskill.io.Recording` out as a ROS 2 bag, each stream at its own device rate.
 
 The inverse of :func:`jaxskill.io_import.from_rosbag`, for tests, demonstrations and for handing a
-synthetic experiment to ROS tools: seed 003's lab records each device on its own clock (sEMG ~2 kHz,
+synthetic experiment to ROS tools: Srivastava's lab records each device on its own clock (sEMG ~2 kHz,
 motion capture 240 Hz, robot 200 Hz, F/T sensor 1 kHz). :func:`to_rosbag` samples every field of a
 recording (simulate it at a rate that all device rates divide, e.g. 6 kHz, and each stream is an exact
 subsample; otherwise it is interpolated linearly) and writes
@@ -32,7 +32,7 @@ __all__ = ["to_rosbag", "DEFAULT_TOPICS", "DEVICE_RATES"]
 
 DEFAULT_TOPICS = {"force": "/ft/wrench", "position": "/tool/pose", "joint_angles": "/joint_states",
                   "emg": "/emg", "command": "/perturbation/command", "events": "/perturbation/events"}
-# seed 003's devices: F/T sensor, motion capture, robot joint states and command, sEMG (Hz)
+# Srivastava's devices: F/T sensor, motion capture, robot joint states and command, sEMG (Hz)
 DEVICE_RATES = {"force": 1000.0, "position": 240.0, "joint_angles": 200.0, "emg": 2000.0, "command": 200.0}
 
 _NS = 1_000_000_000

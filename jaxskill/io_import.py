@@ -1,6 +1,6 @@
 """Import real recordings (ROS 1/2 bags, C3D, CSV exports) into a :class:`jaxskill.io.Recording`.
 
-Lab setups record each device on its own clock and rate (seed 003: sEMG ~2 kHz, motion capture
+Lab setups record each device on its own clock and rate (Srivastava 2025: sEMG ~2 kHz, motion capture
 240 Hz, robot 200 Hz, F/T sensor 1 kHz). Every importer here collects the streams it is asked for, then
 
 1. sorts each stream by time stamp (stable) and drops *exact* duplicate stamps (the first sample is

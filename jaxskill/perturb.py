@@ -1,10 +1,10 @@
 """Perturbation schedules for endpoint-impedance identification.
 
-* :func:`sin2_schedule`: seed 000 eq. 11, random squared-sine position perturbations
+* :func:`sin2_schedule`: Zhang et al. 2025 eq. 11, random squared-sine position perturbations
   ``f(t) = y0 + (A - y0) sin^2(pi t / T)``: every cycle of ``period`` seconds moves the hand out and
   back along one random signed axis (+-X, +-Y, +-Z) in ``active`` seconds (reversal at ``active / 2``)
   and holds still for the rest of the cycle; velocity is zero at both ends of the motion.
-* :func:`force_pulse_schedule`: seed 003 section II-A.2, rectangular force steps of 8 N for 80 ms along
+* :func:`force_pulse_schedule`: Srivastava 2025 section II-A.2, rectangular force steps of 8 N for 80 ms along
   a random signed axis, at least 4 s apart, spaced at random so the subject cannot anticipate them.
 
 Schedules are pure functions of a PRNG key with static sizes, so they vmap over subjects and trials.
@@ -48,7 +48,7 @@ class Schedule(eqx.Module):
 
 
 def sin2_profile(t, amplitude: float, active: float, y0: float = 0.0):
-    """Seed 000 eq. 11 on ``0 <= t <= active``, zero outside: ``y0 + (A - y0) sin^2(pi t / active)``."""
+    """Zhang et al. 2025 eq. 11 on ``0 <= t <= active``, zero outside: ``y0 + (A - y0) sin^2(pi t / active)``."""
     inside = (t >= 0) & (t <= active)
     return jnp.where(inside, y0 + (amplitude - y0) * jnp.sin(jnp.pi * t / active) ** 2, 0.0)
 
@@ -57,7 +57,7 @@ def random_directions(key, n: int, *, balanced: bool = True, axes=(0, 1, 2)):
     """Random signed axes ``(axis, sign)`` of length ``n``.
 
     ``balanced=True`` cycles through the signed directions of ``axes`` (by default the six +-X, +-Y, +-Z)
-    in shuffled blocks, as both protocols do (equal counts per direction, unpredictable order). Seed 003's
+    in shuffled blocks, as both protocols do (equal counts per direction, unpredictable order). Srivastava's
     dynamic trials push only perpendicular to the motion: ``axes=(1, 2)``.
     """
     axes = tuple(int(a) for a in axes)
@@ -75,7 +75,7 @@ def random_directions(key, n: int, *, balanced: bool = True, axes=(0, 1, 2)):
 
 def sin2_schedule(key, duration: float, fs: float = 1000.0, *, period: float = 1.0,
                   active: float = 0.4, amplitude: float = 0.01, balanced: bool = True) -> Schedule:
-    """Seed 000's random sin^2 position perturbations.
+    """Zhang et al.'s random sin^2 position perturbations.
 
     Args:
         key: PRNG key.
@@ -113,11 +113,11 @@ def force_pulse_schedule(key, duration: float, fs: float = 1000.0, *, magnitude:
                          width: float = 0.08, min_gap: float = 4.0, jitter: float = 1.0,
                          lead_in: float = 1.0, balanced: bool = True, max_pulses: int | None = None,
                          axes=(0, 1, 2)) -> Schedule:
-    """Seed 003's force pulses: ``magnitude`` N for ``width`` s along a random signed axis of ``axes``.
+    """Srivastava's force pulses: ``magnitude`` N for ``width`` s along a random signed axis of ``axes``.
 
     Gaps between onsets are ``min_gap + U(0, jitter)`` seconds; the first onset is at
     ``lead_in + U(0, jitter)``. The number of slots is fixed by ``duration / min_gap`` (at most
-    ``max_pulses``; seed 003 applies 18 per 90 s trial) so shapes are static; slots whose pulse would end
+    ``max_pulses``; Srivastava 2025 applies 18 per 90 s trial) so shapes are static; slots whose pulse would end
     after the trial are marked invalid and carry no force.
     """
     for name, val in (("duration", duration), ("fs", fs), ("magnitude", magnitude), ("width", width),

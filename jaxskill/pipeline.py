@@ -1,4 +1,4 @@
-"""Seed 000 end to end on a synthetic human: identification -> sEMG map -> demonstration -> DMP -> robot.
+"""Zhang et al. 2025 end to end on a synthetic human: identification -> sEMG map -> demonstration -> DMP -> robot.
 
 :func:`run` chains the library's pieces:
 
@@ -35,14 +35,14 @@ import numpy as np
 __all__ = ["ROBOT_GAIN", "BandSkill", "band_skill", "stiffness_dmp", "stiffness_trajectory", "BandRunner",
            "band_generalization", "Sizes", "SIZES", "run", "report_markdown", "PLOTS", "html_report", "HTML_PLOTS"]
 
-ROBOT_GAIN = 2.0  # the robot's stiffness is twice the human's (seed 000, section 3.2)
-PLOTS = {"emg_stiffness.png": "sEMG-to-stiffness map (seed 000 Fig. 7 analog)",
-         "fig10_reproduction.png": "reproduction with the 10 lb band (seed 000 Fig. 10 analog)",
+ROBOT_GAIN = 2.0  # the robot's stiffness is twice the human's (Zhang et al. 2025, section 3.2)
+PLOTS = {"emg_stiffness.png": "sEMG-to-stiffness map (Zhang et al. 2025 Fig. 7 analog)",
+         "fig10_reproduction.png": "reproduction with the 10 lb band (Zhang et al. 2025 Fig. 10 analog)",
          "fig11_generalization.png": "generalization: original, doubled and tuned stiffness (Fig. 11 analog)",
          "tuning_loss.png": "tuning loss per Adam step"}
 # the extra figures of report.html (report.md keeps PLOTS)
 HTML_PLOTS = {"stiffness_identified.png": "endpoint stiffness ellipsoids: identified (per-axis K) vs the true 3x3 K "
-                                          "at each activation level (seed 003 Fig. 2 style)",
+                                          "at each activation level (Srivastava 2025 Fig. 2 style)",
               "stiffness_trajectory.png": "the robot's admittance stiffness ellipsoids along the 10 lb reproduction"}
 ANIMATION = "reproduction.gif"
 
@@ -86,7 +86,7 @@ def stiffness_dmp(model):
 
 
 def stiffness_trajectory(skill: BandSkill, gain: float):
-    """The robot's stiffness ``(T, 3)``: the stiffness DMP scaled by ``gain`` (seed 000 doubles it) rolled out."""
+    """The robot's stiffness ``(T, 3)``: the stiffness DMP scaled by ``gain`` (Zhang et al. 2025 doubles it) rolled out."""
     from . import dmp
 
     scaled = dmp.scale_channels(skill.model, gain, channels=[3, 4, 5])
@@ -448,7 +448,7 @@ def report_markdown(r: dict) -> str:
               f"{sk['dmp_position_rmse_mm']:.1f} mm (the camera sees it with 3 mm noise).", "",
               "## Band tasks", "",
               f"Each on {r['sizes']['n_test']} held-out variations (band stiffness +-8 %, stiffness estimate +-8 %, "
-              "pole height +-3 mm). The robot's stiffness is twice the demonstrated human's (seed 000); x1 / x2 "
+              "pole height +-3 mm). The robot's stiffness is twice the demonstrated human's (Zhang et al. 2025); x1 / x2 "
               "scale that stiffness DMP: 'original' keeps it, 'doubled' is the paper's rule for the heavier band, "
               "'tuned' is Adam on scale, goal, forcing weights and damping ratio through the MJX "
               f"rollouts ({r['tuning']['steps']} steps on {r['tuning']['train_variations']} training variations).",

@@ -1,21 +1,21 @@
 """Figures for demonstrations and learned skills (matplotlib; every function returns the figure and,
 with ``path``, writes a PNG atomically).
 
-* :func:`dmp_reproduction`: demonstrated vs reproduced channels of a DMP (seed 000 Fig. 10 a-b).
+* :func:`dmp_reproduction`: demonstrated vs reproduced channels of a DMP (Zhang et al. 2025 Fig. 10 a-b).
 * :func:`gmm_ellipses`: data and the mixture's 1- and 2-sigma ellipses in two chosen dimensions.
 * :func:`hsmm_states`: reference input, reproduced outputs against the demonstrations, and the state
-  weights ``h_t`` over time (seed 001 Fig. 5-8).
-* :func:`loss_curves`: training and validation losses per epoch of several runs (seed 003 training).
-* :func:`parity`: predicted against reference M, D, K (seed 003 Fig. 11-14).
+  weights ``h_t`` over time (the multimodal HSMM paper Fig. 5-8).
+* :func:`loss_curves`: training and validation losses per epoch of several runs (Srivastava 2025 training).
+* :func:`parity`: predicted against reference M, D, K (Srivastava 2025 Fig. 11-14).
 * :func:`segmentation`: every demonstration's channels over time with its segment labels as coloured
-  bands, true and found (seed 002 Fig. 5).
-* :func:`alignment`: channels before and after time warping, with the mean (seed 002 Fig. 6).
+  bands, true and found (the adaptive-skills paper Fig. 5).
+* :func:`alignment`: channels before and after time warping, with the mean (the adaptive-skills paper Fig. 6).
 * :func:`stiffness_generalization`: demonstrated, reproduced and generalized stiffness profiles with the
-  segment boundaries (seed 002 Fig. 7(a)).
+  segment boundaries (the adaptive-skills paper Fig. 7(a)).
 * :func:`stiffness_ellipsoids`: endpoint stiffness ellipsoids (3x3 K, eigen-decomposition of its symmetric
   part: :func:`stiffness_axes`, :func:`ellipsoid_surface`, :func:`ellipse_outline`) in 3-D and projected
   onto coordinate planes, along a trajectory or across poses; :func:`pose_ellipsoids` draws the synthetic
-  human's at seed 003's poses for low and high co-contraction (seed 003 Fig. 2).
+  human's at Srivastava's poses for low and high co-contraction (Srivastava 2025 Fig. 2).
 """
 
 from __future__ import annotations
@@ -128,7 +128,7 @@ def hsmm_states(t, reference, outputs: dict, h, *, demos: dict | None = None, pa
 
 def admittance_tracking(t, reference, runs: dict, *, demo=None, axes_idx=(0, 2), axis_names=("X", "Z"),
                         path=None):
-    """Seed 000 Fig. 10-11 analog: for each run (name -> dict with ``pos``, ``stiffness``, ``error``,
+    """Zhang et al. 2025 Fig. 10-11 analog: for each run (name -> dict with ``pos``, ``stiffness``, ``error``,
     ``force`` arrays over ``t``) the tool trajectory against the ``reference`` ``(T, 3)`` per axis, the
     admittance stiffness, the tracking error and the interaction force. ``demo`` optionally adds the
     demonstration ``(t_demo, position (T', 3), stiffness (T', 3))``."""
@@ -260,7 +260,7 @@ def segmentation(channels, lengths, labels, dt: float, *, true_labels=None, name
 
 def alignment(before, lengths, after, mean, dt: float, *, channels=(0, -1), names=None, path=None):
     """Chosen channels of the demonstrations before (``(N, T, D)``, ``lengths``) and after time warping
-    (``(N, L, D)`` on the common axis), with the aligned mean in black (seed 002 Fig. 6)."""
+    (``(N, L, D)`` on the common axis), with the aligned mean in black (the adaptive-skills paper Fig. 6)."""
     plt = pyplot()
     before, after, mean = np.asarray(before), np.asarray(after), np.asarray(mean)
     fig, axes = plt.subplots(len(channels), 2, figsize=(10, 2.4 * len(channels)), squeeze=False)
@@ -287,7 +287,7 @@ def alignment(before, lengths, after, mean, dt: float, *, channels=(0, -1), name
 
 def stiffness_generalization(profiles: dict, boundaries, dt: float, *, ylabel="stiffness", path=None):
     """Stiffness profiles (name -> ``(L,)``) on one time axis with the segment ``boundaries`` (samples)
-    as vertical lines (seed 002 Fig. 7(a))."""
+    as vertical lines (the adaptive-skills paper Fig. 7(a))."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 3.2))
     for j, (name, k) in enumerate(profiles.items()):
@@ -307,7 +307,7 @@ def stiffness_generalization(profiles: dict, boundaries, dt: float, *, ylabel="s
 
 
 def emg_stiffness(res, *, paper=None, path=None):
-    """Seed 000 Fig. 7 analog: per axis the identified K of each trial against its sEMG level ``S``, the
+    """Zhang et al. 2025 Fig. 7 analog: per axis the identified K of each trial against its sEMG level ``S``, the
     fitted map ``K = T_K S + K0`` and the true one. ``res``: a :class:`jaxskill.protocols.ProtocolResult`
     (numpy or JAX arrays); ``paper``: optionally ``{"T_K": (3,), "K0": (3,)}`` drawn dotted."""
     plt = pyplot()
@@ -327,7 +327,7 @@ def emg_stiffness(res, *, paper=None, path=None):
         ax.set_ylabel("stiffness K (N/m)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.suptitle("sEMG-to-endpoint-stiffness map (seed 000 Fig. 7 analog)")
+    fig.suptitle("sEMG-to-endpoint-stiffness map (Zhang et al. 2025 Fig. 7 analog)")
     fig.tight_layout()
     if path:
         save(fig, path)
@@ -335,7 +335,7 @@ def emg_stiffness(res, *, paper=None, path=None):
     return fig
 
 
-# --------------------------------------------------------------------------- stiffness ellipsoids (seed 003 Fig. 2)
+# --------------------------------------------------------------------------- stiffness ellipsoids (Srivastava 2025 Fig. 2)
 
 _PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
@@ -344,7 +344,7 @@ def stiffness_axes(K, *, symmetrize: bool = False, rtol: float = 1e-5):
     """Principal stiffnesses and directions of endpoint stiffness matrices ``K (..., 3, 3)`` (N/m).
 
     The stiffness ellipsoid of ``K`` has semi-axes along the eigenvectors of its symmetric part, with
-    lengths proportional to the eigenvalues (seed 003 Fig. 2: the size is the stiffness magnitude).
+    lengths proportional to the eigenvalues (Srivastava 2025 Fig. 2: the size is the stiffness magnitude).
     ``K`` must be symmetric up to round-off (relative Frobenius asymmetry ``<= rtol``) and positive
     definite; ``symmetrize=True`` uses the symmetric part of a non-symmetric estimate instead (a
     least-squares K has an antisymmetric, non-conservative part the ellipsoid cannot show).
@@ -421,7 +421,7 @@ def _auto_scale(groups):
 def stiffness_ellipsoids(groups: dict, *, scale: float | None = None, trajectory=None,
                          projections=("xy", "xz", "yz"), colors=None, symmetrize: bool = False, title: str = "",
                          show_3d: bool = True, path=None):
-    """Stiffness ellipsoids (seed 003 Fig. 2) in 3-D and their projections onto coordinate planes.
+    """Stiffness ellipsoids (Srivastava 2025 Fig. 2) in 3-D and their projections onto coordinate planes.
 
     Args:
         groups: label -> ``(K (N, 3, 3) N/m, centers (N, 3) m)``: one ellipsoid per pose (along a
@@ -503,7 +503,7 @@ def stiffness_ellipsoids(groups: dict, *, scale: float | None = None, trajectory
 
 
 def pose_ellipsoids(arm=None, poses=None, levels=(0.1, 0.6), *, projections=("xy", "xz"), path=None):
-    """Seed 003 Fig. 2 analog: the synthetic human's endpoint stiffness ellipsoids at the grip point of
+    """Srivastava 2025 Fig. 2 analog: the synthetic human's endpoint stiffness ellipsoids at the grip point of
     each pose ``(P, 5)`` (default :data:`jaxskill.human.POSES_SRIVASTAVA2025`) for low and high
     co-contraction ``levels`` (blue and grey), from :func:`jaxskill.human.endpoint_impedance`."""
     import jax

@@ -1,6 +1,6 @@
 """Published identification protocols run end to end on synthetic subjects.
 
-:func:`zhang2025_protocol` is seed 000 section 3.1 / 4.1: at each muscle-activation level (10, 30,
+:func:`zhang2025_protocol` is Zhang et al. 2025 section 3.1 / 4.1: at each muscle-activation level (10, 30,
 50 %) the subject holds the UR5 handle through ``n_trials`` trials of 30 s of random sin^2 position
 perturbations; the first 5 s are discarded; each trial gives per-axis B, K (and M) by least squares over
 the first 200 ms of every cycle and a mean preprocessed sEMG level ``S`` (the six-step pipeline,
@@ -66,7 +66,7 @@ def true_emg_stiffness_map(arm: human.HumanArm, q):
 def zhang2025_protocol(key, arm: human.HumanArm, *, q=None, levels=(0.1, 0.3, 0.5), n_trials: int = 3,
                        duration: float = 30.0, discard: float = 5.0, fs: float = 1000.0,
                        model: str = "mbk", window_options: dict | None = None) -> ProtocolResult:
-    """Run seed 000's identification protocol on one subject.
+    """Run Zhang et al.'s identification protocol on one subject.
 
     Args:
         key: PRNG key.
@@ -77,7 +77,7 @@ def zhang2025_protocol(key, arm: human.HumanArm, *, q=None, levels=(0.1, 0.3, 0.
         duration: trial length, s.
         discard: initial seconds discarded.
         fs: sample rate, Hz.
-        model: ``"mbk"`` (seed 000 eq. 6, default) or ``"bk"`` (eq. 7, the paper's final choice; biased
+        model: ``"mbk"`` (Zhang et al. 2025 eq. 6, default) or ``"bk"`` (eq. 7, the paper's final choice; biased
             when the hand's inertial force is not negligible, see experiments/identification.py).
         window_options: overrides of :data:`jaxskill.identify.PROTOCOLS` ``["sin2"]``.
     """

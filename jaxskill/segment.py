@@ -1,4 +1,4 @@
-"""BP-AR-HMM segmentation of demonstrations (seed 002 eq. 1-7; Fox, Sudderth, Jordan, Willsky 2009).
+"""BP-AR-HMM segmentation of demonstrations (the adaptive-skills paper eq. 1-7; Fox, Sudderth, Jordan, Willsky 2009).
 
 Model, with a library of ``L`` features shared by the ``N`` demonstrations:
 
@@ -45,7 +45,7 @@ bar updates between them), chains by ``vmap`` (independent, or a parallel-temper
    one-hot weighted sums, so all features update at once; unused features are drawn from the prior).
 
 Every move is a Metropolis-Hastings or Gibbs step that leaves the (tempered) posterior invariant. Each
-chain keeps the sample with the highest collapsed score ``log p(y, z, F)`` (Fox's and seed 002's "log
+chain keeps the sample with the highest collapsed score ``log p(y, z, F)`` (Fox's and the adaptive-skills paper's "log
 likelihood of the feature settings"); the result is the best chain's best sample, labelled by the
 Viterbi path (with a minimum segment duration) under the posterior-mean parameters given its states.
 Gradients are not meaningful here (the output is a Monte Carlo sample of discrete structure); nothing in
@@ -54,7 +54,7 @@ this module is meant to be differentiated.
 Randomness inside a sweep comes from two pre-drawn blocks (:class:`_Stream`): XLA:CPU compiles every
 PRNG call site separately, and a sweep with one call per draw took ~20 s to compile.
 
-Preprocessing (:func:`preprocess`, seed 002 section IV-B): Gaussian smoothing (which also band-limits
+Preprocessing (:func:`preprocess`, the adaptive-skills paper section IV-B): Gaussian smoothing (which also band-limits
 before subsampling), subsampling to 20 Hz, zero mean and unit variance of the first differences per
 channel (pooled over demonstrations).
 """
@@ -156,7 +156,7 @@ def _gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
 
 def preprocess(demos, fs: float, *, lengths=None, target_fs: float = 20.0, smooth: float | None = 0.05,
                ar_order: int = 1) -> Preprocessed:
-    """Prepare demonstrations for the BP-AR-HMM as seed 002 (section IV-B) and Fox et al. do.
+    """Prepare demonstrations for the BP-AR-HMM as the adaptive-skills paper (section IV-B) and Fox et al. do.
 
     Steps: Gaussian smoothing of standard deviation ``sqrt(smooth^2 + (0.5 / target_fs)^2)`` s (the second
     term band-limits before subsampling; only ``smooth`` when ``fs <= target_fs``), subsampling to
@@ -168,7 +168,7 @@ def preprocess(demos, fs: float, *, lengths=None, target_fs: float = 20.0, smoot
         demos: a list of ``(T_i, D)`` arrays, or a padded ``(N, T, D)`` array with ``lengths``.
         fs: input sample rate, Hz.
         lengths: ``(N,)`` valid samples per demonstration of a padded array.
-        target_fs: model rate, Hz (20 in seed 002); never above ``fs``.
+        target_fs: model rate, Hz (20 in the adaptive-skills paper); never above ``fs``.
         smooth: smoothing standard deviation in s (``None`` or 0: none beyond the anti-aliasing).
         ar_order: VAR order ``r``; each demonstration must keep at least ``r + 4`` samples.
 
@@ -1161,7 +1161,7 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
             target_fs: float = 20.0, smooth: float | None = 0.05, min_duration: float = 1.0,
             birth_window: float = 1.0, init_features: int = 3, tempering: float | None = None, chunk: int = 50,
             chain_batch: int | None = None, progress: bool = False) -> SegmentResult:
-    """Segment demonstrations with the BP-AR-HMM (seed 002 eq. 1-7) by MCMC over ``n_chains`` chains.
+    """Segment demonstrations with the BP-AR-HMM (the adaptive-skills paper eq. 1-7) by MCMC over ``n_chains`` chains.
 
     The sampler is jitted (chunks of ``lax.scan`` sweeps, chains by ``vmap``); a second call with the same
     shapes and settings reuses the compiled code. There is no gradient: the result is a Monte Carlo
@@ -1175,8 +1175,8 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
         lengths: ``(N,)`` real samples per row of a padded array (what follows is ignored).
         n_features: truncation ``L`` of the beta process (the library size, an upper bound on the
             behaviours found).
-        n_chains, n_sweeps: chains and sweeps per chain (seed 002: 10 runs x 1200 iterations).
-        ar_order: VAR order ``r`` (1 in seed 002); bias: add the offset ``b`` to each feature's dynamics.
+        n_chains, n_sweeps: chains and sweeps per chain (the adaptive-skills paper: 10 runs x 1200 iterations).
+        ar_order: VAR order ``r`` (1 in the adaptive-skills paper); bias: add the offset ``b`` to each feature's dynamics.
         alpha: IBP mass; gamma, kappa: transition concentration and sticky self-transition weight (eq. 5).
         k0: prior weight of the dynamics' mean ``M0``, in samples (``K0 = k0 mean(x x^T)``, see
             :func:`mniw_prior`); s0, nu0: the noise prior; random_walk: ``M0 = [I 0 .. 0]`` (else 0).
@@ -1197,7 +1197,7 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
 
     Returns:
         :class:`SegmentResult` of the chain whose best sample has the highest collapsed score
-        ``log p(y, z, F)`` (Fox's and seed 002's choice of the run with the highest log likelihood).
+        ``log p(y, z, F)`` (Fox's and the adaptive-skills paper's choice of the run with the highest log likelihood).
     """
     if chain_batch is None:  # the CPU wedge on many vmapped VAR(2) chains (see the docstring)
         wedges = ar_order >= 2 and tempering is None and jax.default_backend() == "cpu"

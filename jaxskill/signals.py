@@ -2,9 +2,9 @@
 
 Implements the two published sEMG pipelines and the filters they rest on:
 
-* seed 000 (Zhang et al. 2025, section 3.1): channel averaging, linear denoising, rectification,
+* Zhang et al. 2025 (section 3.1): channel averaging, linear denoising, rectification,
   4th-order Butterworth band-pass 30-100 Hz, moving average, [0, 1] normalization;
-* seed 003 (Srivastava 2025, section II-A.3, eq. 2-3): band-pass 20-450 Hz, full-wave rectification,
+* Srivastava 2025 (section II-A.3, eq. 2-3): band-pass 20-450 Hz, full-wave rectification,
   50 ms moving RMS, MVIC normalization, and the co-contraction min-rule.
 
 Conventions: a time series is ``(..., T, D)`` (time on axis -2); a 1-D array is a single channel
@@ -284,7 +284,7 @@ def moving_rms(x, window: int, *, axis: int | None = None):
 
 
 def mvic_normalize(envelope, mvic):
-    """Normalize an envelope by the maximum voluntary isometric contraction (seed 003 eq. 2).
+    """Normalize an envelope by the maximum voluntary isometric contraction (Srivastava 2025 eq. 2).
 
     Args:
         envelope: ``(..., T, C)`` envelopes.
@@ -302,7 +302,7 @@ def mvic_normalize(envelope, mvic):
 def minmax_normalize(x, lo=None, hi=None, *, axis: int | None = None):
     """Scale to [0, 1] between ``lo`` and ``hi`` (default: the signal's own min and max over time).
 
-    Pass the rest and MVIC levels as ``lo`` / ``hi`` to compare recordings on one scale (seed 000's
+    Pass the rest and MVIC levels as ``lo`` / ``hi`` to compare recordings on one scale (Zhang et al.'s
     normalization step); values outside ``[lo, hi]`` map outside [0, 1] and are not clipped.
     """
     x = as_float_array("x", x, min_ndim=1)
@@ -314,7 +314,7 @@ def minmax_normalize(x, lo=None, hi=None, *, axis: int | None = None):
 
 
 def cocontraction(p_agonist, p_antagonist):
-    """Co-contraction level by the min-rule, ``C(t) = min(P_b(t), P_t(t))`` (seed 003 eq. 3)."""
+    """Co-contraction level by the min-rule, ``C(t) = min(P_b(t), P_t(t))`` (Srivastava 2025 eq. 3)."""
     p_agonist = as_float_array("p_agonist", p_agonist)
     p_antagonist = as_float_array("p_antagonist", p_antagonist)
     if p_agonist.shape != p_antagonist.shape:
@@ -462,7 +462,7 @@ def emg_envelope(emg, fs: float, *, pipeline: str = "srivastava2025", mvic=None,
                  mains: float | None = 50.0, axis: int | None = None):
     """sEMG envelope by one of the two published pipelines.
 
-    ``"zhang2025"`` (seed 000, section 3.1), returns ``(..., T)``:
+    ``"zhang2025"`` (Zhang et al. 2025, section 3.1), returns ``(..., T)``:
         1. average the channels; 2. linear denoising: remove the linear trend and notch out the mains
         hum (``mains`` Hz, ``None`` to skip); 3. full-wave rectification; 4. 4th-order Butterworth
         band-pass 30-100 Hz; 5. 100 ms moving average; 6. [0, 1] normalization between ``rest`` and
@@ -479,7 +479,7 @@ def emg_envelope(emg, fs: float, *, pipeline: str = "srivastava2025", mvic=None,
         30 Hz lower edge removes the envelope (the rectified signal's low-frequency content), so steps 3
         and 4 are applied in the order band-pass, then rectify, as every sEMG envelope pipeline does.
 
-    ``"srivastava2025"`` (seed 003, section II-A.3), returns ``(..., T, C)``:
+    ``"srivastava2025"`` (Srivastava 2025, section II-A.3), returns ``(..., T, C)``:
         band-pass 20-450 Hz (4th order, zero phase; the upper edge is lowered to 0.45 ``fs`` when
         ``fs`` is below 1 kHz), full-wave rectification, 50 ms moving RMS, division by ``mvic``
         (``(C,)``, the MVIC envelope per channel) when given.

@@ -1,6 +1,6 @@
-"""Segmented skills: one DMP per segment of motion and stiffness, regulated segment by segment (seed 002).
+"""Segmented skills: one DMP per segment of motion and stiffness, regulated segment by segment (the adaptive-skills paper).
 
-Seed 002 (Sec. II-A, II-D, III-C) segments the demonstrations into subskills, aligns them (GTW), averages
+The adaptive-skills paper (Sec. II-A, II-D, III-C) segments the demonstrations into subskills, aligns them (GTW), averages
 the aligned profiles and encodes each segment with DMPs: a transform system for the motion and one for
 the stiffness, driven by one phase (eq. 18-20), "each set of the movement trajectories as well as the
 stiffness profiles is determined whether to be generalized or not according to the requirements of the
@@ -17,7 +17,7 @@ from rest (:func:`jaxskill.dmp.rollout`) between the start and goals it is given
 segment as demonstrated.
 
 Formulations. The motion uses the ``"park"`` DMP by default (robust when a joint barely moves within a
-segment); the stiffness uses seed 002's eq. 10, the ``"ijspeert"`` form, whose forcing term is scaled
+segment); the stiffness uses the adaptive-skills paper's eq. 10, the ``"ijspeert"`` form, whose forcing term is scaled
 by ``g - x0``: moving a segment's goal stretches its demonstrated shape about its start, and moving its
 start stretches the shape about its goal, so a lift segment that starts higher keeps its demonstrated
 plateau-and-release shape at a proportionally higher level (Fig. 7(a)). That form cannot encode a
@@ -287,7 +287,7 @@ def generalize(skill: SegmentSkill, segment: int, goal, *, channels=None) -> Pro
         segment: index of the segment whose goal changes (a Python integer).
         goal: the new goal, ``(D,)``, or ``(len(channels),)`` with ``channels``.
         channels: channel indices that take ``goal`` (the others keep the demonstrated goal), e.g. the
-            stiffness channel alone (seed 002 Fig. 7(a)).
+            stiffness channel alone (the adaptive-skills paper Fig. 7(a)).
 
     Returns:
         :class:`Profile`: segments before ``segment`` and after ``segment + 1`` are unchanged,
@@ -314,7 +314,7 @@ def goal_for_peak(skill: SegmentSkill, segment: int, peak, *, channel: int = -1)
     goal, and so is the gap closure), ``x(t; a) = x(t; a0) + (a - a0) h(t)``; the returned goal solves
     ``x(t*; a) = peak`` at the demonstrated maximum ``t*``. For an ``"ijspeert"`` segment that stays
     above its goal, ``h = (x - g) / (a0 - g) > 0``, the maximum stays at ``t*`` and the result is exact
-    (seed 002 Fig. 7(a): set the lift's stiffness peak through the approach's goal); for ``"park"`` it
+    (the adaptive-skills paper Fig. 7(a): set the lift's stiffness peak through the approach's goal); for ``"park"`` it
     is first order. Differentiable w.r.t. ``peak``.
     """
     segment = _check_int("segment", segment, 0, skill.n_segments - 1)

@@ -1,6 +1,6 @@
-"""Gradient-tuned stiffness generalization for seed 000's elastic-band task (sections 3.2, 4.2.2).
+"""Gradient-tuned stiffness generalization for Zhang et al.'s elastic-band task (sections 3.2, 4.2.2).
 
-Seed 000 generalizes its skill to a 20 lb band by doubling the stiffness DMP by hand (Fig. 11b). Here
+Zhang et al. 2025 generalizes its skill to a 20 lb band by doubling the stiffness DMP by hand (Fig. 11b). Here
 the stiffness DMP and the admittance gains are tuned instead by gradient (optax Adam) through batched
 MJX rollouts (:func:`jaxskill.sim.band.rollout`) over a batch of task variations.
 
@@ -9,8 +9,8 @@ MJX rollouts (:func:`jaxskill.sim.band.rollout`) over a batch of task variations
 * a per-axis scale ``s (3,)`` of the stiffness DMP, i.e. of the admittance stiffness ``K_d`` (the scale
   the paper sets to 2), ``s = s_min + softplus(u)``;
 * the stiffness DMP's goal ``g (3,)`` as a ratio to the demonstrated one, ``g = g_0 (s_min + softplus(u))``;
-* additive forcing weights ``w = w_0 + g_0 dw`` (``(3, N)``, seed 000 eq. 1-3), which reshape ``K_d(t)``;
-* the admittance damping ratio ``zeta`` of ``B_d = 2 zeta sqrt(K_d m)`` (seed 000 eq. 10),
+* additive forcing weights ``w = w_0 + g_0 dw`` (``(3, N)``, Zhang et al. 2025 eq. 1-3), which reshape ``K_d(t)``;
+* the admittance damping ratio ``zeta`` of ``B_d = 2 zeta sqrt(K_d m)`` (Zhang et al. 2025 eq. 10),
   ``zeta = lo + (hi - lo) sigmoid(u)``.
 
 The rolled-out stiffness goes through a smooth floor ``K = k_min + d softplus((K_raw - k_min) / d)``
@@ -223,7 +223,7 @@ def make_task(path, stiffness_dmp: dmp_.DMP, *, pounds: float = 20.0, geometry=N
         stiffness_dmp: 3-channel DMP of the demonstrated (human) stiffness, N/m, of duration ``(T - 1) dt``.
         pounds: band rating (lbf), ``> 0``.
         geometry: :class:`jaxskill.sim.band.BandGeometry` (default one).
-        robot_gain: the robot's stiffness relative to the human's (seed 000 section 3.2 sets 2).
+        robot_gain: the robot's stiffness relative to the human's (Zhang et al. 2025 section 3.2 sets 2).
         arm: the scene from :func:`jaxskill.sim.band.build` (built from ``geometry`` if None).
 
     Raises:
@@ -327,7 +327,7 @@ def constrain(params: Params, task: BandTask, bounds: Bounds = Bounds()) -> Prof
 
 def stiffness_profile(task: BandTask, profile: Profile, bounds: Bounds = Bounds()) -> Float[Array, "T 3"]:
     """The admittance stiffness ``K_d(t)`` ``(T, 3)`` (N/m) of a profile: the stiffness DMP with the
-    profile's goal and weights, scaled per axis (seed 000's generalization, eq. 1-4), through the floor."""
+    profile's goal and weights, scaled per axis (Zhang et al.'s generalization, eq. 1-4), through the floor."""
     m = eqx.tree_at(lambda d: (d.goal, d.weights), task.base, (profile.goal, profile.weights))
     m = dmp_.scale_channels(m, profile.scale)
     k, _, _ = dmp_.rollout(m, task.path.shape[0], task.dt)

@@ -1,6 +1,6 @@
-"""Synthetic demonstrations of seed 002's water-lifting task, with their ground truth.
+"""Synthetic demonstrations of the adaptive-skills paper's water-lifting task, with their ground truth.
 
-Seed 002 (Sec. III-C) records six teleoperated demonstrations on a 7-DOF arm at 100 Hz: the joint angles
+The adaptive-skills paper (Sec. III-C) records six teleoperated demonstrations on a 7-DOF arm at 100 Hz: the joint angles
 and a 1-DOF stiffness indicator from the operator's sEMG, four lifting half a bottle of water and two
 lifting one third of a bottle, each of a different duration, the start and the goal fixed. Its
 BP-AR-HMM finds *four* sequences, "reach the bottle; pick up the handle of the bottle; get close to the
@@ -31,7 +31,7 @@ first differences normalized per channel), tells them apart, and the two transpo
   obstacle): a rotation, ``x_t - c = M (x_{t-1} - c)`` with complex eigenvalues; the apex is the phase
   boundary. The indicator is the level held at the lift's start plus a load-independent affine function
   of the arc's state (up by ``_RISE`` over the obstacle, down by ``_RELEASE`` at the goal), so the lift
-  is one linear system for every load: its peak follows from its start (seed 002 Fig. 7(a) generalizes
+  is one linear system for every load: its peak follows from its start (the adaptive-skills paper Fig. 7(a) generalizes
   exactly that start, the approach's goal). A load-dependent rise instead (the first version) made the
   sampler give a one-third-bottle lift a feature of its own: from the same state, one VAR(1) cannot rise
   to two peaks. As in the seed, lift and place are one
@@ -42,7 +42,7 @@ time ``_NOISE_TAU``) motor noise with its own spread over the joints and the ind
 (``_JOINT_GAIN``, ``_STIFF_GAIN``). The stiffness indicator is dimensionless (0 relaxed, 1 fully
 co-contracted); its lift peak grows with the payload (:func:`lift_stiffness`, one third < half < full)
 through the holding level (third 0.24, half 0.34, full 0.64), while the reach is load-independent and
-the pick stays below the holding level, as in seed 002's Fig. 7 ("keeping low in the first and the
+the pick stays below the holding level, as in the adaptive-skills paper's Fig. 7 ("keeping low in the first and the
 second steps"). ``benchmarks/NOTES.md`` records the collapsed score ``log p(y, z, F)`` of the
 true labeling against alternatives.
 
@@ -97,7 +97,7 @@ _PICK_ONSET = 0.35  # s, the pick's spiral takes this long to reach its rate
 _NOISE_TAU = 0.1  # s, correlation time of the motor noise
 _MAX_JITTER = 0.5
 
-# iiwa 7 joint space (rad). Start and goal are fixed (seed 002: "the start point and the goal are both
+# iiwa 7 joint space (rad). Start and goal are fixed (the adaptive-skills paper: "the start point and the goal are both
 # fixed in all demonstrations"); the interior waypoints vary per demonstration.
 _START = np.array([-0.55, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0])
 _SWEEP = np.array([1.0, 0.0, 0.35, 0.0, 0.0, 0.0, 0.0])  # transport direction: j1 with j3
@@ -326,7 +326,7 @@ def _resolve_loads(load, n_demos: int) -> tuple:
 
 def water_lifting_demonstrations(key, n_demos: int = 6, *, load="half", fs: float = 100.0, jitter: float = 0.2,
                                  joint_noise: float = 2e-3, stiffness_noise: float = 4e-3) -> WaterDemos:
-    """Synthetic water-lifting demonstrations (seed 002, Sec. III): 7 joint angles and a stiffness indicator.
+    """Synthetic water-lifting demonstrations (the adaptive-skills paper, Sec. III): 7 joint angles and a stiffness indicator.
 
     Args:
         key: PRNG key. Demonstration ``i`` uses ``fold_in(key, i)``, so the first demonstrations do not

@@ -190,7 +190,7 @@ def test_cli_csv_export_with_events_file(tmp_path, capsys):
 
 
 def _mass_spring_recording(M=1.5, B=30.0, K=400.0):
-    """sin^2 displacements (seed 000 eq. 11) of a hand that is exactly f = M a + B v + K e per axis."""
+    """sin^2 displacements (Zhang et al. 2025 eq. 11) of a hand that is exactly f = M a + B v + K e per axis."""
     import jax.numpy as jnp
 
     from jaxskill.perturb import sin2_profile

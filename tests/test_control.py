@@ -157,7 +157,7 @@ def test_cartesian_impedance_matches_numpy(x64, m, full):
     kn, dn = rng.uniform(1, 10, n), 0.5
     tau = C.cartesian_impedance_torque(J, e, xdot, K, D, q, qn, kn, dn, g, 1e-3, qdot=qdot)
     assert_close(tau, np_cartesian(J, e, xdot, K, D, q, qn, kn, dn, qdot, g, 1e-3), rtol=1e-10, atol=1e-10)
-    # without null-space or gravity terms: the plain seed 003 eq. 1
+    # without null-space or gravity terms: the plain Srivastava 2025 eq. 1
     tau0 = C.cartesian_impedance_torque(J, e, xdot, K, D)
     assert_close(tau0, J.T @ (-np_gain(K, m) @ e - np_gain(D, m) @ xdot), rtol=1e-10, atol=1e-10)
 

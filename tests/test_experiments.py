@@ -14,12 +14,12 @@ def test_identification_quick(tmp_path):
     assert saved["K"] == res["K"] and len(saved["K"]) == 3
     assert (tmp_path / "emg_stiffness.png").stat().st_size > 10_000
     assert (tmp_path / "window_length.png").stat().st_size > 10_000
-    # X and Y above Z, K rising with activation, as seed 000 Table 1
+    # X and Y above Z, K rising with activation, as Zhang et al. 2025 Table 1
     import numpy as np
 
     K = np.asarray(saved["K"])
     assert np.all(np.diff(K, axis=0) > 0) and np.all(K[:, 2] < K[:, :2].min(axis=1))
-    # seed 003 Fig. 2: the six poses at low and high co-contraction, identified per-axis K vs the true K
+    # Srivastava 2025 Fig. 2: the six poses at low and high co-contraction, identified per-axis K vs the true K
     import jax
     from PIL import Image
 

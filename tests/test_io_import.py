@@ -500,7 +500,7 @@ def _bag_vs_memory(rec, tmp, protocol, discard):
 
 @pytest.fixture(scope="module")
 def experiment(tmp_path_factory):
-    """30 s of seed 000's sin^2 perturbations: mechanics at 1 kHz (the F/T rate), sEMG synthesized at
+    """30 s of Zhang et al.'s sin^2 perturbations: mechanics at 1 kHz (the F/T rate), sEMG synthesized at
     2 kHz on its own clock; the bag gets the pose at 240 Hz (resampled), joints and command at 200 Hz,
     F/T at 1 kHz, sEMG at 2 kHz with its device clock 50 ms ahead."""
     rec = _experiment("sin2", 30.0, 1000.0)
@@ -549,9 +549,9 @@ def test_synthetic_experiment_emg_offset_corrected(experiment):
 
 @pytest.mark.slow
 def test_synthetic_pulse_experiment_at_2khz_bag_gives_the_in_memory_K(tmp_path):
-    """Seed 003's force pulses, simulated at 2 kHz (the sEMG rate): every other stream is a resampled
+    """Srivastava's force pulses, simulated at 2 kHz (the sEMG rate): every other stream is a resampled
     copy (F/T every 2nd sample, pose interpolated to 240 Hz, joints and command every 10th)."""
-    rec = _experiment("pulses", 90.0, 2000.0, seed=3)  # seed 003: 18 pulses in 90 s
+    rec = _experiment("pulses", 90.0, 2000.0, seed=3)  # Srivastava 2025: 18 pulses in 90 s
     _, back, rep, mem, bag = _bag_vs_memory(rec, tmp_path, "pulses", 0.0)
     assert rep.streams["force"].fs == pytest.approx(1000.0) and rec.fs == 2000.0
     np.testing.assert_array_equal(np.asarray(bag.count), np.asarray(mem.count))

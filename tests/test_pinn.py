@@ -1,4 +1,4 @@
-"""TCN-MLP / TCN-PINN models, the losses of seed 003 eq. 5-8 and the metrics of eq. 9-11."""
+"""TCN-MLP / TCN-PINN models, the losses of Srivastava 2025 eq. 5-8 and the metrics of eq. 9-11."""
 
 import equinox as eqx
 import jax

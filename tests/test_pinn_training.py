@@ -1,4 +1,4 @@
-"""Seed 003's window dataset from synthetic subjects, training with early stopping, orbax checkpoints."""
+"""Srivastava's window dataset from synthetic subjects, training with early stopping, orbax checkpoints."""
 
 import dataclasses
 

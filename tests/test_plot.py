@@ -24,7 +24,7 @@ def test_plots_write_pngs(tmp_path):
         assert (tmp_path / f"{name}.png").stat().st_size > 5_000
 
 
-def test_seed_002_figures_write_pngs(tmp_path):
+def test_adaptive_skills_figures_write_pngs(tmp_path):
     rng = np.random.default_rng(0)
     x = rng.normal(size=(2, 50, 3)).cumsum(1)
     labels = np.repeat([[0, 1, 0, 2, 2]], 2, 0).repeat(10, 1)

@@ -344,7 +344,7 @@ def test_bad_input():
 
 
 def _water_lifting(seed=0, n_demos=6, fs=100.0):
-    """Seed 002's task, synthetic: 7 joint angles and a stiffness, five phases (reach, pick up, reach,
+    """The adaptive-skills paper's task, synthetic: 7 joint angles and a stiffness, five phases (reach, pick up, reach,
     carry over, place) of which the first and third are the same primitive (the same joint displacement
     and stiffness level); minimum-jerk joint motion, first-order stiffness changes, per-demo durations."""
     rng = np.random.default_rng(seed)
@@ -374,7 +374,7 @@ def _water_lifting(seed=0, n_demos=6, fs=100.0):
 
 @pytest.mark.slow
 def test_segment_water_lifting():
-    """Seed 002's experiment at its size: 6 demonstrations, 10 chains x 500 sweeps (about 90 s).
+    """The adaptive-skills paper's experiment at its size: 6 demonstrations, 10 chains x 500 sweeps (about 90 s).
 
     Key 1: with key 0 the best chain splits the last phase into an accelerating and a decelerating
     feature in every demonstration, a mode whose collapsed score is within ~20 nats of the four-feature

@@ -105,7 +105,7 @@ def test_inverse_kinematics_reaches_and_flags():
         jax.block_until_ready(jax.jit(lambda p: band.initial_state(arm, p))(targets[2:]))
 
 
-# --------------------------------------------------------------------------- elastic band (seed 000)
+# --------------------------------------------------------------------------- elastic band (Zhang et al. 2025)
 
 
 @pytest.fixture(scope="module")
@@ -128,8 +128,8 @@ def _band_run(band_skill, pounds, gain, bs, ss, pole_top):
     return band.rollout(arm, m, d0, path, xs[:, 3:], geometry=g, pole_top=pole_top)
 
 
-def test_band_reproduces_seed000_pattern_over_64_variations(band_skill):
-    """10 lb succeeds, 20 lb fails, doubled stiffness succeeds with 20 lb (seed 000 Fig. 9)."""
+def test_band_reproduces_zhang2025_pattern_over_64_variations(band_skill):
+    """10 lb succeeds, 20 lb fails, doubled stiffness succeeds with 20 lb (Zhang et al. 2025 Fig. 9)."""
     g = band_skill[0]
     keys = jax.random.split(jax.random.PRNGKey(3), 3)
     b = 64
@@ -183,14 +183,14 @@ def test_band_bad_input(band_skill):
         band.rollout(arm, arm.model, d0, path[:, :2], jnp.ones(3), geometry=g)
 
 
-# --------------------------------------------------------------------------- pushing (seed 001)
+# --------------------------------------------------------------------------- pushing (the multimodal HSMM paper)
 
 
-# seed 001's Table 1 end to end (~50 s): slow suite; the pushing scene itself is built in test_render
+# the multimodal HSMM paper's Table 1 end to end (~50 s): slow suite; the pushing scene itself is built in test_render
 @pytest.mark.slow
 def test_pushing_conditions():
     """Condition 1 pushes both objects, condition 2 fails the button, condition 3 pushes with more force
-    variance across scene variations (seed 001 Table 1, Fig. 8), using a demonstration's k and F."""
+    variance across scene variations (the multimodal HSMM paper Table 1, Fig. 8), using a demonstration's k and F."""
     from jaxskill.demos import pushing_demonstrations
 
     dm = pushing_demonstrations(jax.random.PRNGKey(0), 1)
@@ -214,7 +214,7 @@ def test_pushing_conditions():
     assert spread(c3) > 1.2 * spread(c1), (spread(c1), spread(c3))
 
 
-# --------------------------------------------------------------------------- water lifting (seed 002)
+# --------------------------------------------------------------------------- water lifting (the adaptive-skills paper)
 
 
 def test_lifting_payloads_and_stiffness():
@@ -232,7 +232,7 @@ def test_lifting_payloads_and_stiffness():
     assert c[0] > c[1] > c[2] and c[3] > c[2]
 
 
-# --------------------------------------------------------------------------- perturbation rig (seeds 000, 003)
+# --------------------------------------------------------------------------- perturbation rig (Zhang et al. 2025, Srivastava 2025)
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ def _strict(x64):
 
 @pytest.fixture(scope="module")
 def lift():
-    """Seed 002's pipeline on the ground truth: six half-bottle demonstrations aligned by their true
+    """The adaptive-skills paper's pipeline on the ground truth: six half-bottle demonstrations aligned by their true
     warps, the mean encoded segment by segment; and the full-bottle truth for Fig. 7(a)."""
     prev = jax.config.jax_enable_x64
     jax.config.update("jax_enable_x64", True)
@@ -43,7 +43,7 @@ def test_segments_reproduce_the_aligned_mean(lift):
     assert skill.n_segments == 4 and skill.n_channels == 8 and skill.length == mean.shape[0]
     assert p.x.shape == mean.shape and p.xd.shape == mean.shape and p.gap.shape == (4, 8)
     # stiffness: the flat reach and approach fall back to park, the grip's step (pick) and the lift keep
-    # seed 002's eq. 10
+    # the adaptive-skills paper's eq. 10
     assert skill.formulations == (("park", "park"), ("park", "ijspeert"), ("park", "park"), ("park", "ijspeert"))
     rng = np.ptp(mean, axis=0)
     err = np.abs(np.asarray(p.x) - mean) / rng
@@ -95,7 +95,7 @@ def test_continuity_of_the_reproduction(lift):
 
 
 def test_fig7a_full_bottle_keeps_the_first_two_steps_low(lift):
-    # seed 002 Fig. 7(a): generalize the goal of the third sequence (the approach), i.e. the start of the
+    # the adaptive-skills paper Fig. 7(a): generalize the goal of the third sequence (the approach), i.e. the start of the
     # fourth (lift and place), so the lift reaches a full bottle's stiffness
     skill, b, p, truth = lift["skill"], lift["bounds"], lift["repro"], lift["full_mean"]
     target = water.lift_stiffness("full")

@@ -1,7 +1,7 @@
-"""Physics-informed impedance estimators (seed 003 section II-B): TCN-MLP and TCN-PINN.
+"""Physics-informed impedance estimators (Srivastava 2025 section II-B): TCN-MLP and TCN-PINN.
 
 * :mod:`~jaxskill.pinn.models`: the networks (equinox), the losses of eq. 5-8 and the metrics of eq. 9-11.
-* :mod:`~jaxskill.pinn.dataset`: windows of the synthetic population by seed 003's protocol (:func:`make_dataset`).
+* :mod:`~jaxskill.pinn.dataset`: windows of the synthetic population by Srivastava's protocol (:func:`make_dataset`).
 * :mod:`~jaxskill.pinn.training`: training (:func:`fit`), evaluation, estimator checkpoints and the shipped
   pretrained estimator (:func:`load_pretrained`).
 """

@@ -1,4 +1,4 @@
-"""Training windows for the impedance estimators from the synthetic population, by seed 003's protocol.
+"""Training windows for the impedance estimators from the synthetic population, by Srivastava's protocol.
 
 Per subject (section II-A.2, Appendix A): six static poses, each held at low co-contraction (10 trials)
 and high co-contraction (5 trials), plus 5 dynamic trials at low co-contraction in which the hand moves
@@ -8,7 +8,7 @@ back and forth along x while the pulses push perpendicular to the motion (y, z).
 Each pulse gives one window: the 49 samples at 200 Hz from the 15 ms guard after the onset (245 ms).
 Its 37 input channels, in this order (:data:`CHANNEL_GROUPS`):
 
-* ``emg`` (7): sEMG envelopes (20-450 Hz band-pass, rectification, 50 ms RMS, / MVIC; seed 003 II-A.3);
+* ``emg`` (7): sEMG envelopes (20-450 Hz band-pass, rectification, 50 ms RMS, / MVIC; Srivastava 2025 II-A.3);
 * ``joints`` (15): cos and sin of the 5 joint angles, then the 5 joint velocities (cubic Savitzky-Golay
   derivative of motion-capture angles with 2 mrad noise);
 * ``axis`` (3): the signed perturbation direction, constant over the window;
@@ -20,7 +20,7 @@ The TCN-MLP uses the first 25 (``emg``, ``joints``, ``axis``); the TCN-PINN all 
 subject's directional impedance along the pulse axis at the posture and co-contraction of the onset
 (:func:`jaxskill.human.directional_impedance`). (On a clean trial the 1-D OLS fit measures an apparent
 impedance between it and the diagonal of the 3-D endpoint impedance: benchmarks/NOTES.md.) Windows are
-QC-gated as in seed 003 (positive OLS parameters, peak force >= 0.8 N, peak displacement >= 2 mm);
+QC-gated as in Srivastava 2025 (positive OLS parameters, peak force >= 0.8 N, peak displacement >= 2 mm);
 failing windows are kept and flagged in ``qc`` so nothing is dropped silently.
 """
 
@@ -61,7 +61,7 @@ assert len(channel_indices(MLP_GROUPS)) == CHANNELS_MLP and len(channel_indices(
 
 @dataclasses.dataclass(frozen=True)
 class Protocol:
-    """Seed 003's data-collection protocol (defaults) and the synthetic ranges it needs.
+    """Srivastava's data-collection protocol (defaults) and the synthetic ranges it needs.
 
     ``low`` / ``high``: co-contraction ranges drawn per trial (the thesis splits at C = 0.1, eq. 3).
     ``path_amplitude`` (m) / ``path_period`` (s): the back-and-forth motion of the dynamic trials, from
@@ -160,7 +160,7 @@ def concatenate(sets) -> WindowSet:
 
 
 def _mvic_levels(key, arm: human.HumanArm, fs: float, duration: float = 10.0):
-    """Each channel's MVIC reference: the mean seed-003 envelope over an MVIC contraction ``(C,)``."""
+    """Each channel's MVIC reference: the mean Srivastava 2025 envelope over an MVIC contraction ``(C,)``."""
     _, mvic = protocols.reference_emg(key, arm, fs, duration)
     env = signals.emg_envelope(mvic, fs)
     trim = int(0.5 * fs)  # filter edges
@@ -270,7 +270,7 @@ def _to_set(out: dict, subject: int, trials, pose: int, high, dynamic: bool) -> 
 
 def make_dataset(key, subjects: human.HumanArm, protocol: Protocol = Protocol(), *, first_subject: int = 0,
                  progress: bool = True) -> WindowSet:
-    """Windows of every subject by seed 003's protocol (see the module docstring).
+    """Windows of every subject by Srivastava's protocol (see the module docstring).
 
     Args:
         key: PRNG key.
@@ -281,12 +281,12 @@ def make_dataset(key, subjects: human.HumanArm, protocol: Protocol = Protocol(),
 
     Returns:
         A :class:`WindowSet` of ``n_subjects x trials x pulses`` windows (all kept; ``qc`` flags the
-        ones seed 003 would discard).
+        ones Srivastava 2025 would discard).
     """
     if subjects.k_gain.ndim != 2:
         raise ValueError(f"subjects must be a batch (k_gain shape (n, 5)), got k_gain shape {subjects.k_gain.shape}.")
     if subjects.n_channels != N_EMG:
-        raise ValueError(f"subjects must have {N_EMG} sEMG channels (seed 003), got {subjects.n_channels}; "
+        raise ValueError(f"subjects must have {N_EMG} sEMG channels (Srivastava 2025), got {subjects.n_channels}; "
                          f"use human.sample_population(key, n, n_channels={N_EMG}).")
     n_subjects = subjects.k_gain.shape[0]
     cache = {}

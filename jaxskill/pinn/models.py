@@ -1,4 +1,4 @@
-"""Physics-informed impedance estimators (seed 003 section II-B): TCN-MLP and TCN-PINN in Equinox.
+"""Physics-informed impedance estimators (Srivastava 2025 section II-B): TCN-MLP and TCN-PINN in Equinox.
 
 Both map a window of multimodal signals ``(T = 49, C)`` (200 Hz, the 260 ms after a force pulse less the
 15 ms guard) to the endpoint impedance along the pulse axis ``[M, D, K]`` (kg, N·s/m, N/m):
@@ -33,7 +33,7 @@ from jaxtyping import Array, Float, PRNGKeyArray
 
 from .._checks import as_float_array, check_finite
 
-WINDOW = 49  # samples per window (seed 003: 200 Hz x 245 ms)
+WINDOW = 49  # samples per window (Srivastava 2025: 200 Hz x 245 ms)
 CHANNELS_MLP = 25  # 7 EMG envelopes, cos/sin of 5 joint angles, 5 joint velocities, 3 axis indicators
 CHANNELS_PINN = 37  # + end-effector pose, velocity, acceleration and force along the axes (12)
 TARGETS = ("M", "D", "K")
@@ -310,7 +310,7 @@ def _check_window(shape, n_channels: int):
 
 
 class TCNMLP(eqx.Module):
-    """Seed 003's baseline TCN-MLP (Table I, first column). ``model(x, state, key=, inference=)`` on one
+    """Srivastava's baseline TCN-MLP (Table I, first column). ``model(x, state, key=, inference=)`` on one
     window ``x (49, 25)`` returns ``([M, D, K], state)`` (vmap with ``axis_name="batch"``); :meth:`batched`
     (what :func:`apply` calls) on ``(B, 49, 25)`` returns ``((B, 3), state)``."""
 
@@ -338,7 +338,7 @@ class TCNMLP(eqx.Module):
 
 
 class TCNPINN(eqx.Module):
-    """Seed 003's TCN-PINN (Table I, second column): three heads on a GroupNorm encoder, so it is
+    """Srivastava's TCN-PINN (Table I, second column): three heads on a GroupNorm encoder, so it is
     stateless; ``state`` passes through unchanged (None is fine). One window ``(49, 37)`` -> ``[M, D, K]``;
     :meth:`batched` on ``(B, 49, 37)`` -> ``(B, 3)`` (each window normalized on its own).
 
@@ -409,7 +409,7 @@ def apply(model, state, windows, key, *, inference: bool = False):
 
 
 def data_loss(pred, target, median, *, weights=None, tau: float = 0.6, beta: float = 0.1, eps: float = 1e-6):
-    """Seed 003 eq. 7 on median-normalized targets.
+    """Srivastava 2025 eq. 7 on median-normalized targets.
 
     ``pred``, ``target`` ``(B, 3)`` in physical units; ``median`` ``(3,)`` the training set's median
     |target| per parameter. Both are divided by ``median``; per parameter
@@ -417,7 +417,7 @@ def data_loss(pred, target, median, *, weights=None, tau: float = 0.6, beta: flo
     prediction underestimates (``y < y_hat``) and ``1 - tau`` otherwise.
 
     ``weights`` ``(3,)``, normalized to sum to one; default: the inverse median of each *normalized*
-    target, which is one for all three, so M, D and K count equally. (Seed 003 derives ``w_i`` "from the
+    target, which is one for all three, so M, D and K count equally. (Srivastava 2025 derives ``w_i`` "from the
     inverse median of each parameter"; taken in physical units on top of the normalization, that reading
     gives M ~94 % of the loss, D ~5 % and K ~0.5 % for a human arm, and in our runs D was then not learned
     at all: held-out R^2 about 0. Pass ``weights=1 / median`` for it.)
@@ -433,7 +433,7 @@ def data_loss(pred, target, median, *, weights=None, tau: float = 0.6, beta: flo
 
 
 def reconstructed_force(params, acc, vel, disp, coupling=None):
-    """Seed 003 eq. 5 per window: ``F(t) = M a(t) + D v(t) + K e(t)`` along the pulse axis.
+    """Srivastava 2025 eq. 5 per window: ``F(t) = M a(t) + D v(t) + K e(t)`` along the pulse axis.
 
     Axis form (``coupling=None``): ``params (..., 3)`` ``[M, D, K]``, signals ``(..., T)`` along the signed
     pulse axis. Row form: the signals ``(..., T, 3)`` in the pulse's frame (along, then the two other
@@ -456,7 +456,7 @@ def excitation_weights(acc, vel, disp, eps: float = 1e-12):
 
 
 def physics_loss(params, acc, vel, disp, force, f_scale, coupling=None):
-    """Seed 003 eq. 8: ``E_t[((F(t) - F_hat(t)) / F_scale)^2 w(t)]`` over the batch ``(B, T)``;
+    """Srivastava 2025 eq. 8: ``E_t[((F(t) - F_hat(t)) / F_scale)^2 w(t)]`` over the batch ``(B, T)``;
     ``f_scale`` the median |F_hat| of the training data (N). With ``coupling`` the force is the row form of
     :func:`reconstructed_force` (signals ``(B, T, 3)``) and ``w(t)`` uses the along-axis signals."""
     resid = (reconstructed_force(params, acc, vel, disp, coupling) - force) / f_scale
@@ -475,7 +475,7 @@ def physics_weight(step, warmup_steps: int, lam_max: float = 0.4):
 
 class Metrics(eqx.Module):
     """Per parameter ``(3,)`` (M, D, K): ``mae`` (physical units), ``nmae`` (a fraction of the training
-    median, as seed 003's Tables II-III report it; eq. 10 writes it times 100 %), ``r2``."""
+    median, as Srivastava's Tables II-III report it; eq. 10 writes it times 100 %), ``r2``."""
 
     mae: Float[Array, "3"]
     nmae: Float[Array, "3"]
@@ -483,7 +483,7 @@ class Metrics(eqx.Module):
 
 
 def metrics(pred, target, train_median) -> Metrics:
-    """Seed 003 eq. 9-11 on unscaled values: ``pred``, ``target`` ``(N, 3)``."""
+    """Srivastava 2025 eq. 9-11 on unscaled values: ``pred``, ``target`` ``(N, 3)``."""
     pred = check_finite("pred", as_float_array("pred", pred, min_ndim=2))
     target = as_float_array("target", target, min_ndim=2)
     if pred.shape != target.shape or pred.shape[-1] != 3:

@@ -1,4 +1,4 @@
-"""Training the estimators (seed 003 section II-B, Table I): Optax Adam, early stopping, orbax checkpoints.
+"""Training the estimators (Srivastava 2025 section II-B, Table I): Optax Adam, early stopping, orbax checkpoints.
 
 :func:`fit` trains a TCN-MLP or TCN-PINN on a :class:`~jaxskill.pinn.dataset.WindowSet`: inputs z-scored with
 the training set's statistics (the axis channels left raw), targets median-normalized inside the data loss
@@ -36,11 +36,11 @@ _AXIS = channel_indices("axis")
 class TrainConfig:
     """One training run.
 
-    ``kind``: ``"mlp"`` or ``"pinn"``; ``groups``: input channel groups (default: the model's, seed 003);
+    ``kind``: ``"mlp"`` or ``"pinn"``; ``groups``: input channel groups (default: the model's, Srivastava 2025);
     ``lam_max``: the physics weight's final value (0 turns the physics loss off; it needs the PINN's
     motion channels only through the loss, so any model can use it); ``targets``: ``"true"`` or ``"ols"``;
     ``warmup_epochs``: length of the cosine warm-up of lambda; ``physics``: the TCN-PINN's form of eq. 8,
-    ``"axis"`` (default: seed 003's eq. 5 along the pulse axis, which misses the force of the hand's off-axis
+    ``"axis"`` (default: Srivastava's eq. 5 along the pulse axis, which misses the force of the hand's off-axis
     motion) or ``"row"`` (the network also predicts the off-axis entries of each parameter's row and the force
     is reconstructed from the 3-D motion, :func:`jaxskill.pinn.models.reconstructed_force`; what it did to the
     estimates is in ``benchmarks/NOTES.md``). The TCN-MLP always uses the axis form. ``physics_params``: the
@@ -322,7 +322,7 @@ _HISTORY = ("train_total", "train_data", "train_phys", "val_total", "val_data", 
 
 def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *, checkpoint_dir=None,
         progress: bool = True, max_epochs_this_call: int | None = None, checkpoint_every: int = 1) -> TrainResult:
-    """Train by seed 003's recipe (module docstring).
+    """Train by Srivastava's recipe (module docstring).
 
     Args:
         train, val: window sets (only their QC-passed windows should be passed; see ``WindowSet.qc``).

@@ -3,11 +3,11 @@
 Two arms ship with the package (``jaxskill/sim/ur5.xml``, ``jaxskill/sim/iiwa7.xml``), both generated
 by :func:`arm_xml` from the tables below (``python -m jaxskill.sim.arms`` rewrites them):
 
-* **UR5** (seed 000's admittance-controlled arm): standard DH d1 = 0.089159, a2 = -0.425,
+* **UR5** (Zhang et al.'s admittance-controlled arm): standard DH d1 = 0.089159, a2 = -0.425,
   a3 = -0.39225, d4 = 0.10915, d5 = 0.09465, d6 = 0.0823 m; link masses 3.7, 8.393, 2.275, 1.219,
   1.219, 0.1879 kg and centres of mass as Universal Robots publish them; torque limits 150 N·m (base,
   shoulder, elbow) and 28 N·m (wrists).
-* **iiwa 7** (seed 003's Cartesian-impedance rig): standard DH d1 = 0.34, d3 = 0.4, d5 = 0.4,
+* **iiwa 7** (Srivastava's Cartesian-impedance rig): standard DH d1 = 0.34, d3 = 0.4, d5 = 0.4,
   d7 = 0.126 m, alternating ±90° twists; link masses of the iiwa 7 R800 dynamic model (3.45, 3.48,
   4.06, 3.48, 2.16, 2.35, 3.13 kg); torque limits 176, 176, 110, 110, 110, 40, 40 N·m.
 

@@ -1,4 +1,4 @@
-"""Seed 000's elastic-band task on the UR5 under admittance control (section 3.2, Fig. 6, 9-11).
+"""Zhang et al.'s elastic-band task on the UR5 under admittance control (section 3.2, Fig. 6, 9-11).
 
 The band is a spatial tendon from the tool tip (site ``ee``) to an anchor low on the pole, a spring that
 only pulls (MuJoCo's dead band ``springlength="0 L0"``). The robot must carry the band's free end from
@@ -8,7 +8,7 @@ succeeds when the tool still clears the pole top while the band pulls it down: t
 tool's height above the pole top where it crosses the pole (a smooth, differentiable weighting by the
 horizontal distance to the pole), success is ``margin > 0``.
 
-The controller is seed 000 eq. 10 in discrete time, ``B_d (xdot - xdot_d) + K_d (x - x_d) = f_ext``,
+The controller is Zhang et al. 2025 eq. 10 in discrete time, ``B_d (xdot - xdot_d) + K_d (x - x_d) = f_ext``,
 with ``K_d(t)`` from the stiffness profile and ``B_d = 2 zeta sqrt(K_d m)`` from a damping ratio; its
 output drives the inner position servo (:mod:`jaxskill.sim.servo`). ``f_ext`` is what the flange F/T
 sensor reads of the band (the band's tension along the band).
@@ -140,7 +140,7 @@ def initial_state(arm: engine.Arm, path) -> mjx.Data:
 def rollout(arm: engine.Arm, model: mjx.Model, d0: mjx.Data, path, stiffness, *, geometry=BandGeometry(),
             pole_top=None, damping_ratio=1.0, mass: float = 5.0, gains: servo.ServoGains | None = None
             ) -> BandRollout:
-    """Reproduce the skill: admittance (seed 000 eq. 10) around ``path`` with stiffness ``K_d(t)``.
+    """Reproduce the skill: admittance (Zhang et al. 2025 eq. 10) around ``path`` with stiffness ``K_d(t)``.
 
     Args:
         arm, model: the scene from :func:`build` (``model`` with the band stiffness set).
@@ -190,7 +190,7 @@ def rollout(arm: engine.Arm, model: mjx.Model, d0: mjx.Data, path, stiffness, *,
 
 
 def smooth_demonstration(demo):
-    """Seed 000 smooths its signals before learning: the camera path by a cubic Savitzky-Golay fit over
+    """Zhang et al. 2025 smooths its signals before learning: the camera path by a cubic Savitzky-Golay fit over
     31 samples (0.31 s at 100 Hz), the sEMG stiffness by a zero-phase 2nd-order 1.5 Hz low-pass.
     Returns ``(position (T, 3), stiffness (T, 3))`` of the first demonstration."""
     from .. import signals
@@ -202,7 +202,7 @@ def smooth_demonstration(demo):
 
 def demonstration(key, geometry: BandGeometry = BandGeometry(), *, dt: float = 0.01, pounds: float = 10.0,
                   arm=None, emg_map=None):
-    """Seed 000's demonstration: the synthetic human carries the band along :func:`reference_path`,
+    """Zhang et al.'s demonstration: the synthetic human carries the band along :func:`reference_path`,
     relaxed until the band is taut and stiffening with its tension (:func:`jaxskill.demos.loaded_demonstration`).
     The hand path is in the robot's frame (the camera-to-robot calibration is taken as known). ``emg_map``:
     the sEMG-to-stiffness map the stiffness is estimated with (default: the subject's true one)."""

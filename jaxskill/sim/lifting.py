@@ -1,15 +1,15 @@
-"""Seed 002's water-lifting task: carry a bottle over an obstacle to a goal under joint-space impedance.
+"""The adaptive-skills paper's water-lifting task: carry a bottle over an obstacle to a goal under joint-space impedance.
 
 The bottle hangs ``hang`` m below the gripper; its weight and inertia act on the tool as an external
 force, ``f = m_p (g - a_tool)``, which the controller's dynamic model does not know (it compensates the
-arm, as seed 001 eq. 14 assumes), so the tool sags by about ``m_p g / k_z`` under the vertical
+arm, as the multimodal HSMM paper eq. 14 assumes), so the tool sags by about ``m_p g / k_z`` under the vertical
 stiffness. Payloads: one third, half and a full bottle (0.5 L -> 0.17, 0.25, 0.5 kg of water plus the
 bottle). The path rises over an obstacle of height ``obstacle_top`` between ``obstacle_x0`` and
 ``obstacle_x1`` with a planned clearance, and ends at the goal.
 
 **Success** = the bottle's bottom clears the obstacle (smooth margin: a soft minimum of its height
 above the obstacle over the samples above it) **and** the tool arrives within ``goal_tolerance`` of
-the goal. The controller is :func:`jaxskill.control.joint_impedance_torque` (seed 001 eq. 14-19) with
+the goal. The controller is :func:`jaxskill.control.joint_impedance_torque` (the multimodal HSMM paper eq. 14-19) with
 ``q*`` from :func:`jaxskill.sim.engine.ik_path`.
 
 :func:`animate` draws a rollout (:mod:`jaxskill.render`) in :func:`render_scene`, the arm with the

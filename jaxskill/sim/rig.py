@@ -1,4 +1,4 @@
-"""The perturbation rig in MJX: a synthetic human's hand coupled to the arm's end-effector (seeds 000, 003).
+"""The perturbation rig in MJX: a synthetic human's hand coupled to the arm's end-effector (Zhang et al. 2025, Srivastava 2025).
 
 The hand is a body on three world-aligned slide joints (its mass ``m_h``, gravity-compensated by the
 subject) that feels the subject's endpoint stiffness and damping, ``f = -K (x_h - x_0) - B v_h``
@@ -6,10 +6,10 @@ subject) that feels the subject's endpoint stiffness and damping, ``f = -K (x_h 
 spring-damper (the grip, ``grip_stiffness`` 1e5 N/m), whose force is what the flange F/T sensor reads.
 Two protocols:
 
-* ``"sin2"`` (seed 000, UR5 in position mode): the inner position servo (:mod:`jaxskill.sim.servo`)
+* ``"sin2"`` (Zhang et al. 2025, UR5 in position mode): the inner position servo (:mod:`jaxskill.sim.servo`)
   tracks the rest position plus the sin^2 displacement schedule; a stiff servo holds the off-axes, so a
   per-axis fit measures the diagonal of K, B.
-* ``"pulses"`` (seed 003, iiwa 7 in Cartesian impedance, eq. 1): translational stiffness ~0 (10 N/m),
+* ``"pulses"`` (Srivastava 2025, iiwa 7 in Cartesian impedance, eq. 1): translational stiffness ~0 (10 N/m),
   damping ratio 0.9, orientation and null-space posture held, gravity compensated, plus the commanded
   8 N pulses; the hand moves freely off the pushed axis, so a per-axis fit measures
   ``1 / (X^-1)_ii`` (:func:`jaxskill.human.directional_impedance`).

@@ -19,7 +19,7 @@ from .engine import Observation
 
 class ServoGains(eqx.Module):
     """Joint PD gains ``kp (n,)`` N·m/rad, ``kv (n,)`` N·m·s/rad; ``clik`` 1/s (task-space error gain);
-    ``damping`` of the pseudo-inverse (seed 001 eq. 16 uses 0.001)."""
+    ``damping`` of the pseudo-inverse (the multimodal HSMM paper eq. 16 uses 0.001)."""
 
     kp: Float[Array, " n"]
     kv: Float[Array, " n"]
