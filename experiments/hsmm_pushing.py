@@ -1,4 +1,5 @@
-"""The multimodal HSMM paper section IV: the push-push task reproduced under the three test conditions (Table 1, Fig. 8).
+"""The multimodal HSMM paper section IV: the push-push task reproduced under the three test conditions (Table 1, Fig.
+8).
 
 Demonstrations: 15 synthetic push-push demonstrations (position, velocity, sEMG stiffness and force
 along the push). One HSMM (8 states) is fitted on [position, velocity, stiffness, force]; HSMM-GMR

@@ -93,7 +93,8 @@ def main(argv=None):
               f"{'end [ms]':>9} {'K':>7} {'B':>7} {'M':>7}"]
     for wnd, err in zip(windows, window_err):
         lines.append(f"{wnd * 1000:9.0f} " + " ".join(f"{e:7.1%}" for e in err))
-    lines += ["", "Stiffness across the Srivastava 2025 poses (one trial each): per-axis K identified vs the diagonal of "
+    lines += ["", "Stiffness across the Srivastava 2025 poses (one trial each): per-axis K identified vs the "
+              "diagonal of "
                   "the true K (N/m); off-diag = largest |K_ij| / K_ii of the true K",
               f"{'pose':>5} {'level':>6} " + " ".join(f"{h:>8}" for h in ("K_x", "K_y", "K_z", "true_x", "true_y",
                                                                         "true_z", "off-diag"))]
@@ -192,7 +193,8 @@ def _pose_study(arm, seed, duration, levels=POSE_LEVELS):
 
 
 def _plot_poses(path, arm, poses):
-    """Srivastava 2025 Fig. 2 analog: one row of the true ellipsoids at both levels (:func:`jaxskill.plot.pose_ellipsoids`)
+    """Srivastava 2025 Fig. 2 analog: one row of the true ellipsoids at both levels
+    (:func:`jaxskill.plot.pose_ellipsoids`)
     and one row per level of the identified (per-axis, diagonal) vs true K, all at one scale, in one PNG."""
     from PIL import Image
 

@@ -166,7 +166,8 @@ def run_sim(original, general, axis_b, out: Path):
     t0 = time.perf_counter()
     r = run(ks, ms)
     seconds = time.perf_counter() - t0
-    # the criterion is the obstacle (the adaptive-skills paper's failure mode); the arrival is reported, not required: the
+    # the criterion is the obstacle (the adaptive-skills paper's failure mode); the arrival is reported, not required:
+    # the
     # demonstrated release while placing leaves the payload sagging at the goal, where a table takes it
     summary = {f"{p}-{m}": {"clears": bool(r.clearance[i] > 0), "clearance_mm": 1e3 * float(r.clearance[i]),
                             "arrival_mm": 1e3 * float(r.arrival[i]), "peak_k": float(ks[i].max())}
@@ -208,7 +209,8 @@ def main(argv=None):
     parser.add_argument("--chains", type=int, default=None, help="MCMC chains (default 10; quick 4)")
     parser.add_argument("--sweeps", type=int, default=None, help="MCMC sweeps per chain (default 500; quick 150)")
     parser.add_argument("--ar-order", type=int, default=1,
-                        help="VAR order of the features (the adaptive-skills paper: 1; 2 scores the true labels higher, see NOTES)")
+                        help="VAR order of the features (the adaptive-skills paper: 1; 2 scores the true labels "
+                             "higher)")
     parser.add_argument("--chain-batch", type=int, default=None,
                         help="chains per vmapped call (default: all, or 5 at a time on the CPU at --ar-order 2, "
                              "where XLA:CPU wedges on >= 8)")

@@ -1,4 +1,5 @@
-"""The wrist-stiffness paper: wrist stiffness during a tooling task, on a simulated impedance-controlled robot wrist and a
+"""The wrist-stiffness paper: wrist stiffness during a tooling task, on a simulated impedance-controlled robot wrist
+and a
 synthetic human.
 
 Robot validation (section 2.3): the wrist is impedance controlled about the RU axis with k = 10 N m/rad,

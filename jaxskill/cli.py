@@ -681,7 +681,8 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("identify", help="identify endpoint impedance from a recording",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        description=textwrap.fill(
-                                   "Window a perturbation recording (the protocol of Zhang et al. 2025 or Srivastava 2025), fit "
+                                   "Window a perturbation recording (the protocol of Zhang et al. 2025 or Srivastava "
+                                   "2025), fit "
                                    "f = M a + B v + K e per window, apply the QC gates and average per axis. "
                                    "Writes into OUT/: windows.csv (per window: onset, axis, sign, M, B, K, r2, "
                                    "cond, accepted), axes.csv (per axis: accepted windows, M, B, K, and the true "
@@ -715,8 +716,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--kind", choices=["pinn", "mlp"], default="pinn", help="TCN-PINN (37 inputs) or TCN-MLP (25)")
     t.add_argument("--lam", type=float, default=0.4, help="final physics-loss weight lambda (eq. 6); pinn only")
     t.add_argument("--physics", choices=["axis", "row"], default="axis",
-                   help="eq. 8 along the pulse axis (Srivastava 2025) or its row form from the 3-D motion (the one that beat "
-                        "lambda = 0 at full size on true targets; benchmarks/NOTES.md); pinn only")
+                   help="eq. 8 along the pulse axis (Srivastava 2025) or its row form from the 3-D motion (the "
+                        "one that beat lambda = 0 at full size on true targets); pinn only")
     t.add_argument("--targets", choices=["true", "ols"], default="true",
                    help="train on the true impedance or on the per-window OLS estimates")
     t.add_argument("--no-dynamic", dest="dynamic", action="store_false", help="static trials only")

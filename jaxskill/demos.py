@@ -1,6 +1,7 @@
 """Synthetic demonstrations of the source documents' tasks, from the synthetic human.
 
-:func:`pushing_demonstrations` is the multimodal HSMM paper's push-push task: the hand approaches a spring-loaded button,
+:func:`pushing_demonstrations` is the multimodal HSMM paper's push-push task: the hand approaches a spring-loaded
+button,
 pushes it to depth, backs off, moves on to a free bottle and pushes it along the table, then retreats.
 Per demonstration the segment durations vary; the stiffness comes from the subject's sEMG (activation
 rises ahead of each push, the sEMG is synthesized, processed by Zhang et al.'s pipeline and mapped with the

@@ -1,7 +1,8 @@
 """Endpoint-impedance identification from perturbation experiments, and the wrist tools.
 
 * :func:`fit_impedance`: batched weighted ordinary least squares of one axis,
-  ``f = M a + B v + K e (+ offset)`` (Srivastava 2025 eq. 4, Zhang et al. 2025 eq. 6), or ``f = B v + K e`` (Zhang et al. 2025
+  ``f = M a + B v + K e (+ offset)`` (Srivastava 2025 eq. 4, Zhang et al. 2025 eq. 6), or ``f = B v + K e`` (Zhang et
+  al. 2025
   eq. 7), or ``f = K e``, with fit quality, conditioning and flags for windows that cannot be solved.
 * :func:`qc_gates`: Srivastava's quality gates (non-positive parameters, peak force < 0.8 N, peak
   displacement < 2 mm).
@@ -153,7 +154,8 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
     Args:
         force: ``(..., T)`` force along the perturbation axis, N.
         acc, vel, disp: ``(..., T)`` acceleration (m/s^2), velocity (m/s) and displacement (m) along it.
-        model: ``"mbk"`` (Srivastava 2025 eq. 4 / Zhang et al. 2025 eq. 6), ``"bk"`` (Zhang et al. 2025 eq. 7) or ``"k"``.
+        model: ``"mbk"`` (Srivastava 2025 eq. 4 / Zhang et al. 2025 eq. 6), ``"bk"`` (Zhang et al. 2025
+            eq. 7) or ``"k"``.
         mask: optional ``(..., T)`` boolean; False samples are ignored (padding, gaps).
         fit_offset: also fit a constant force ``c`` (use when the baseline was not removed).
         max_cond: condition number above which a window is flagged as not well posed.
@@ -486,7 +488,8 @@ def identify_coupled(rec, *, protocol: str | None = None, discard: float = 0.0, 
 
 
 class EmgStiffnessMap(eqx.Module):
-    """``K = T_K S + K0`` per axis (Zhang et al. 2025 eq. 8): ``T_K``, ``K0`` ``(..., 3)`` in N/m, ``r2`` ``(..., 3)``."""
+    """``K = T_K S + K0`` per axis (Zhang et al. 2025 eq. 8): ``T_K``, ``K0`` ``(..., 3)`` in N/m, ``r2`` ``(...,
+    3)``."""
 
     T_K: Float[Array, "... 3"]
     K0: Float[Array, "... 3"]
@@ -532,7 +535,8 @@ def fit_emg_stiffness(S, K, mask=None) -> EmgStiffnessMap:
 
 
 def wrist_angles(R) -> Float[Array, "... 3"]:
-    """Wrist angles ``[q_RU, q_FE, q_PS]`` (rad) from the hand rotation ``R`` ``(..., 3, 3)`` (the wrist-stiffness paper eq. 1).
+    """Wrist angles ``[q_RU, q_FE, q_PS]`` (rad) from the hand rotation ``R`` ``(..., 3, 3)`` (the wrist-stiffness
+    paper eq. 1).
 
     ``q_RU = atan2(R13, R11)``, ``q_FE = arcsin(-R12)``, ``q_PS = atan2(-R32, R22)``: the sequence
     ``R = R_x(-q_PS) R_z(q_FE) R_y(q_RU)`` (PS most proximal, RU most distal).
@@ -577,7 +581,8 @@ def wrench_to_wrist(wrench, R, R0, delta) -> Float[Array, "... 6"]:
 
 
 class JointImpedanceFit(eqx.Module):
-    """The wrist-stiffness paper eq. 6 / 7 result: ``k`` (N m/rad), ``b`` (N m s/rad; 0 for eq. 7), ``t_avg`` ``(..., P)``
+    """The wrist-stiffness paper eq. 6 / 7 result: ``k`` (N m/rad), ``b`` (N m s/rad; 0 for eq. 7), ``t_avg`` ``(...,
+    P)``
     the mean torque of each period (N m), ``r2`` and ``well_posed`` flags (batch shape ``(...)``)."""
 
     k: Float[Array, "..."]

@@ -86,7 +86,8 @@ def stiffness_dmp(model):
 
 
 def stiffness_trajectory(skill: BandSkill, gain: float):
-    """The robot's stiffness ``(T, 3)``: the stiffness DMP scaled by ``gain`` (Zhang et al. 2025 doubles it) rolled out."""
+    """The robot's stiffness ``(T, 3)``: the stiffness DMP scaled by ``gain`` (Zhang et al. 2025 doubles it) rolled
+    out."""
     from . import dmp
 
     scaled = dmp.scale_channels(skill.model, gain, channels=[3, 4, 5])
@@ -448,7 +449,8 @@ def report_markdown(r: dict) -> str:
               f"{sk['dmp_position_rmse_mm']:.1f} mm (the camera sees it with 3 mm noise).", "",
               "## Band tasks", "",
               f"Each on {r['sizes']['n_test']} held-out variations (band stiffness +-8 %, stiffness estimate +-8 %, "
-              "pole height +-3 mm). The robot's stiffness is twice the demonstrated human's (Zhang et al. 2025); x1 / x2 "
+              "pole height +-3 mm). The robot's stiffness is twice the demonstrated human's (Zhang et al. 2025); "
+              "x1 / x2 "
               "scale that stiffness DMP: 'original' keeps it, 'doubled' is the paper's rule for the heavier band, "
               "'tuned' is Adam on scale, goal, forcing weights and damping ratio through the MJX "
               f"rollouts ({r['tuning']['steps']} steps on {r['tuning']['train_variations']} training variations).",

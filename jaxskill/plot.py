@@ -335,7 +335,8 @@ def emg_stiffness(res, *, paper=None, path=None):
     return fig
 
 
-# --------------------------------------------------------------------------- stiffness ellipsoids (Srivastava 2025 Fig. 2)
+# --------------------------------------------------------------------------- stiffness ellipsoids (Srivastava 2025
+# Fig. 2)
 
 _PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 

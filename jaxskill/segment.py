@@ -1176,7 +1176,8 @@ def segment(key, demos, *, fs: float, lengths=None, n_features: int = 12, n_chai
         n_features: truncation ``L`` of the beta process (the library size, an upper bound on the
             behaviours found).
         n_chains, n_sweeps: chains and sweeps per chain (the adaptive-skills paper: 10 runs x 1200 iterations).
-        ar_order: VAR order ``r`` (1 in the adaptive-skills paper); bias: add the offset ``b`` to each feature's dynamics.
+        ar_order: VAR order ``r`` (1 in the adaptive-skills paper); bias: add the offset ``b`` to each feature's
+        dynamics.
         alpha: IBP mass; gamma, kappa: transition concentration and sticky self-transition weight (eq. 5).
         k0: prior weight of the dynamics' mean ``M0``, in samples (``K0 = k0 mean(x x^T)``, see
             :func:`mniw_prior`); s0, nu0: the noise prior; random_walk: ``M0 = [I 0 .. 0]`` (else 0).

@@ -1,6 +1,8 @@
-"""Segmented skills: one DMP per segment of motion and stiffness, regulated segment by segment (the adaptive-skills paper).
+"""Segmented skills: one DMP per segment of motion and stiffness, regulated segment by segment (the adaptive-skills
+paper).
 
-The adaptive-skills paper (Sec. II-A, II-D, III-C) segments the demonstrations into subskills, aligns them (GTW), averages
+The adaptive-skills paper (Sec. II-A, II-D, III-C) segments the demonstrations into subskills, aligns them (GTW),
+averages
 the aligned profiles and encodes each segment with DMPs: a transform system for the motion and one for
 the stiffness, driven by one phase (eq. 18-20), "each set of the movement trajectories as well as the
 stiffness profiles is determined whether to be generalized or not according to the requirements of the

@@ -1,6 +1,7 @@
 """Synthetic demonstrations of the adaptive-skills paper's water-lifting task, with their ground truth.
 
-The adaptive-skills paper (Sec. III-C) records six teleoperated demonstrations on a 7-DOF arm at 100 Hz: the joint angles
+The adaptive-skills paper (Sec. III-C) records six teleoperated demonstrations on a 7-DOF arm at 100 Hz: the joint
+angles
 and a 1-DOF stiffness indicator from the operator's sEMG, four lifting half a bottle of water and two
 lifting one third of a bottle, each of a different duration, the start and the goal fixed. Its
 BP-AR-HMM finds *four* sequences, "reach the bottle; pick up the handle of the bottle; get close to the
@@ -326,7 +327,8 @@ def _resolve_loads(load, n_demos: int) -> tuple:
 
 def water_lifting_demonstrations(key, n_demos: int = 6, *, load="half", fs: float = 100.0, jitter: float = 0.2,
                                  joint_noise: float = 2e-3, stiffness_noise: float = 4e-3) -> WaterDemos:
-    """Synthetic water-lifting demonstrations (the adaptive-skills paper, Sec. III): 7 joint angles and a stiffness indicator.
+    """Synthetic water-lifting demonstrations (the adaptive-skills paper, Sec. III): 7 joint angles and a stiffness
+    indicator.
 
     Args:
         key: PRNG key. Demonstration ``i`` uses ``fold_in(key, i)``, so the first demonstrations do not

@@ -232,7 +232,8 @@ def test_lifting_payloads_and_stiffness():
     assert c[0] > c[1] > c[2] and c[3] > c[2]
 
 
-# --------------------------------------------------------------------------- perturbation rig (Zhang et al. 2025, Srivastava 2025)
+# --------------------------------------------------------------------------- perturbation rig (Zhang et al. 2025,
+# Srivastava 2025)
 
 
 @pytest.fixture(scope="module")

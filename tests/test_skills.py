@@ -95,7 +95,8 @@ def test_continuity_of_the_reproduction(lift):
 
 
 def test_fig7a_full_bottle_keeps_the_first_two_steps_low(lift):
-    # the adaptive-skills paper Fig. 7(a): generalize the goal of the third sequence (the approach), i.e. the start of the
+    # the adaptive-skills paper Fig. 7(a): generalize the goal of the third sequence (the approach), i.e. the start of
+    # the
     # fourth (lift and place), so the lift reaches a full bottle's stiffness
     skill, b, p, truth = lift["skill"], lift["bounds"], lift["repro"], lift["full_mean"]
     target = water.lift_stiffness("full")

@@ -3,8 +3,10 @@
 :mod:`~jaxskill.sim.arms` (UR5 and iiwa 7 MJCF from published parameters), :mod:`~jaxskill.sim.engine`
 (loading, observation, the step1/step2 control step as one ``lax.scan``, IK), :mod:`~jaxskill.sim.servo`
 (the inner position loop of a position-commanded arm), and one module per task:
-:mod:`~jaxskill.sim.band` (Zhang et al. 2025, admittance), :mod:`~jaxskill.sim.pushing` (the multimodal HSMM paper, joint
-impedance), :mod:`~jaxskill.sim.lifting` (the adaptive-skills paper), :mod:`~jaxskill.sim.rig` (Zhang et al. 2025 and Srivastava 2025
+:mod:`~jaxskill.sim.band` (Zhang et al. 2025, admittance), :mod:`~jaxskill.sim.pushing` (the multimodal HSMM paper,
+joint
+impedance), :mod:`~jaxskill.sim.lifting` (the adaptive-skills paper), :mod:`~jaxskill.sim.rig` (Zhang et al. 2025 and
+Srivastava 2025
 perturbation experiments with a coupled synthetic human).
 
 On the CPU, MJX needs XLA's ``--xla_cpu_use_fusion_emitters=false`` (set by

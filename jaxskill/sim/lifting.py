@@ -1,4 +1,5 @@
-"""The adaptive-skills paper's water-lifting task: carry a bottle over an obstacle to a goal under joint-space impedance.
+"""The adaptive-skills paper's water-lifting task: carry a bottle over an obstacle to a goal under joint-space
+impedance.
 
 The bottle hangs ``hang`` m below the gripper; its weight and inertia act on the tool as an external
 force, ``f = m_p (g - a_tool)``, which the controller's dynamic model does not know (it compensates the

@@ -1,4 +1,5 @@
-"""The multimodal HSMM paper's push-push task on the arm under joint-space impedance control (eq. 14-19, Table 1, Fig. 8).
+"""The multimodal HSMM paper's push-push task on the arm under joint-space impedance control (eq. 14-19, Table 1, Fig.
+8).
 
 The scene matches :func:`jaxskill.demos.pushing_demonstrations`: in the table plane (demonstration
 coordinates ``(u, v)``: ``u`` along the push, ``v`` sideways) a spring-loaded button fixed to the table

@@ -1,4 +1,5 @@
-"""The perturbation rig in MJX: a synthetic human's hand coupled to the arm's end-effector (Zhang et al. 2025, Srivastava 2025).
+"""The perturbation rig in MJX: a synthetic human's hand coupled to the arm's end-effector (Zhang et al. 2025,
+Srivastava 2025).
 
 The hand is a body on three world-aligned slide joints (its mass ``m_h``, gravity-compensated by the
 subject) that feels the subject's endpoint stiffness and damping, ``f = -K (x_h - x_0) - B v_h``
