@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 BENCH_STAMP := $(VENV)/.installed-bench
 # The entry points (CLI, experiments, benchmarks, tests) set XLA's fast CPU flag themselves where the
-# installed jaxlib has it (jaxskill/_platform.py).
+# installed jaxlib has it (jaxskill/platform.py).
 
 .PHONY: run test test-slow bench experiments lint clean
 

@@ -30,7 +30,7 @@ import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 
-from jaxskill._platform import usable_cores, use_fast_cpu_flags
+from jaxskill.platform import usable_cores, use_fast_cpu_flags
 
 use_fast_cpu_flags()
 

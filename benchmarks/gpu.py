@@ -764,7 +764,7 @@ def main(argv=None):
     if args.side != "parent":
         args.main_side = args.side if args.profile else None
         if args.side == "cpu":
-            from jaxskill._platform import use_fast_cpu_flags
+            from jaxskill.platform import use_fast_cpu_flags
 
             # one XLA:CPU device per core; the network-only child keeps XLA's fusion emitters (faster there)
             use_fast_cpu_flags(host_devices=args.host_devices or len(os.sched_getaffinity(0)),

@@ -15,7 +15,7 @@ import os
 import statistics
 import time
 
-from jaxskill._platform import use_fast_cpu_flags  # noqa: E402
+from jaxskill.platform import use_fast_cpu_flags  # noqa: E402
 
 use_fast_cpu_flags()
 

@@ -22,7 +22,7 @@ of the 10th percentiles (the least disturbed steps), and on the CPU a probe of t
 after the race (matmul GFLOP/s in both frameworks, copy GB/s), since these shared machines move the ratio.
 
 On the CPU the process keeps freed memory in glibc's heap, as jaxskill's network-training entry points do
-(``jaxskill._platform.keep_freed_memory``): both frameworks then reuse their large blocks instead of
+(``jaxskill.platform.keep_freed_memory``): both frameworks then reuse their large blocks instead of
 page-faulting them in again each step. ``--system-malloc`` leaves glibc's defaults, to see what that is worth.
 
 ``--check``: with the weights copied, both forwards at inference (no dropout) on the batch: max |diff| of the
@@ -43,7 +43,7 @@ import statistics
 import time
 from pathlib import Path
 
-from jaxskill._platform import keep_freed_memory, usable_cores, use_fast_cpu_flags
+from jaxskill.platform import keep_freed_memory, usable_cores, use_fast_cpu_flags
 
 LR = 1e-3
 LAM_MAX = 0.4

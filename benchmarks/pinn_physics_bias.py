@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-from jaxskill._platform import use_fast_cpu_flags
+from jaxskill.platform import use_fast_cpu_flags
 
 
 def main(argv=None):

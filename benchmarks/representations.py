@@ -44,7 +44,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     _pin_threads(args.threads)
 
-    from jaxskill._platform import use_fast_cpu_flags
+    from jaxskill.platform import use_fast_cpu_flags
 
     use_fast_cpu_flags()
     import jax

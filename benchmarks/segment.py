@@ -24,7 +24,7 @@ import os
 import statistics
 import time
 
-from jaxskill._platform import usable_cores, use_fast_cpu_flags
+from jaxskill.platform import usable_cores, use_fast_cpu_flags
 
 use_fast_cpu_flags()
 

@@ -37,7 +37,7 @@ import statistics
 import sys
 import time
 
-from jaxskill._platform import usable_cores, use_fast_cpu_flags
+from jaxskill.platform import usable_cores, use_fast_cpu_flags
 
 MATCH_STEPS = 100  # qpos of a variant is compared with native after this many steps
 MATCH_TOL = 1e-5

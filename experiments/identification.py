@@ -20,7 +20,7 @@ import json
 import time
 from pathlib import Path
 
-from jaxskill._platform import use_fast_cpu_flags
+from jaxskill.platform import use_fast_cpu_flags
 
 use_fast_cpu_flags()
 

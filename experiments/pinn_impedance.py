@@ -33,7 +33,7 @@ import sys
 import time
 from pathlib import Path
 
-from jaxskill._platform import use_fast_cpu_flags
+from jaxskill.platform import use_fast_cpu_flags
 
 use_fast_cpu_flags(mjx=False)  # networks only: XLA's fusion emitters train them faster
 

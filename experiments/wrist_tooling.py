@@ -22,7 +22,7 @@ import argparse
 import json
 from pathlib import Path
 
-from jaxskill._platform import use_fast_cpu_flags
+from jaxskill.platform import use_fast_cpu_flags
 
 use_fast_cpu_flags()
 

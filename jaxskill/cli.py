@@ -23,7 +23,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._platform import use_fast_cpu_flags
+from .platform import use_fast_cpu_flags
 
 
 def _simulate(args) -> int:

@@ -135,7 +135,7 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     starts = np.concatenate([np.zeros((1, 2)), ends[:-1]])
     u = (t - edges[seg]) / durations[seg]
     # every JAX call below sees the padded length n_max, not this demonstration's n: one compilation for all
-    # of them (per-length compilations took most of the function's time: benchmarks/NOTES.md)
+    # of them (per-length compilations took most of the function's time: 50 s against 9.5 s for 15 demos)
     on_padded = lambda a: np.concatenate([a, np.zeros((n_max - n,) + a.shape[1:])])  # noqa: E731
     pos2 = starts[seg] + (ends[seg] - starts[seg]) * np.asarray(minimum_jerk(jnp.asarray(on_padded(u))))[:n, None]
     vel2 = np.gradient(pos2, dt, axis=0)

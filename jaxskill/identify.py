@@ -327,7 +327,7 @@ PROTOCOLS = {
     # eq. 11 starts with a step in acceleration, which any smoothing filter smears over half its
     # span, so the window starts half a filter span (8 ms) after the onset and ends at 200 ms. The 15 ms
     # span balances the filter's curvature bias (longer) against acceleration noise (shorter); both
-    # bias the regression (measured in benchmarks/NOTES.md).
+    # bias the regression (measured on synthetic trials with known impedance).
     "sin2": dict(rate=None, guard=0.008, window=0.192, baseline=0.025, lowpass=None, savgol=0.015),
     # Srivastava 2025: 200 Hz, 15 ms guard, 260 ms window, 25 ms baseline, 4th-order 18 Hz low-pass, 3rd-order
     # Savitzky-Golay derivatives.

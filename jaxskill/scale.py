@@ -1,4 +1,4 @@
-"""Batches over many devices: JAX's own sharding engine on a 1-D ``"batch"`` mesh (DESIGN.md, Scale).
+"""Batches over many devices: JAX's own sharding engine on a 1-D ``"batch"`` mesh.
 
 Every batched kernel of jaxskill works on one item and is vmapped over a leading batch axis. This module
 runs such a kernel with that axis split over every device JAX sees: the batch is padded to a multiple of

@@ -44,8 +44,7 @@ time ``_NOISE_TAU``) motor noise with its own spread over the joints and the ind
 co-contracted); its lift peak grows with the payload (:func:`lift_stiffness`, one third < half < full)
 through the holding level (third 0.24, half 0.34, full 0.64), while the reach is load-independent and
 the pick stays below the holding level, as in the adaptive-skills paper's Fig. 7 ("keeping low in the first and the
-second steps"). ``benchmarks/NOTES.md`` records the collapsed score ``log p(y, z, F)`` of the
-true labeling against alternatives.
+second steps").
 
 **Time warps.** Every demonstration is the canonical task (nominal phase durations
 :data:`NOMINAL_DURATIONS`) played through a smooth monotone time map: a monotone cubic (Fritsch-Butland

@@ -1,4 +1,4 @@
-from jaxskill._platform import use_fast_cpu_flags
+from jaxskill.platform import use_fast_cpu_flags
 
 use_fast_cpu_flags()
 

@@ -1,4 +1,4 @@
-"""Process-level settings (jaxskill._platform): what each kind of entry point puts in XLA_FLAGS, and the kept
+"""Process-level settings (jaxskill.platform): what each kind of entry point puts in XLA_FLAGS, and the kept
 freed memory of the network processes."""
 
 import os
@@ -8,25 +8,25 @@ from pathlib import Path
 
 import pytest
 
-from jaxskill import _platform
+from jaxskill import platform as jplatform
 
 
 @pytest.fixture
 def flags(monkeypatch):
-    monkeypatch.setattr(_platform, "fast_cpu_flag_supported", lambda: True)
-    monkeypatch.setattr(_platform, "usable_cores", lambda: 3)
-    monkeypatch.setattr(_platform, "keep_freed_memory", lambda: True)  # not this test process's allocator
+    monkeypatch.setattr(jplatform, "fast_cpu_flag_supported", lambda: True)
+    monkeypatch.setattr(jplatform, "usable_cores", lambda: 3)
+    monkeypatch.setattr(jplatform, "keep_freed_memory", lambda: True)  # not this test process's allocator
 
     def run(current, **kw):
         monkeypatch.setenv("XLA_FLAGS", current)
-        _platform.use_fast_cpu_flags(**kw)
+        jplatform.use_fast_cpu_flags(**kw)
         return os.environ["XLA_FLAGS"].split()
 
     return run
 
 
 def test_mjx_processes_turn_the_fusion_emitters_off_and_keep_the_users_flags(flags):
-    assert flags("--xla_foo=1") == ["--xla_foo=1", _platform.FAST_CPU_FLAG]
+    assert flags("--xla_foo=1") == ["--xla_foo=1", jplatform.FAST_CPU_FLAG]
 
 
 def test_network_processes_keep_xlas_default(flags):
@@ -44,15 +44,15 @@ def test_host_devices_one_per_core_unless_the_user_set_a_count(flags):
 
 
 def test_an_unsupported_jaxlib_gets_no_flag(flags, monkeypatch):
-    monkeypatch.setattr(_platform, "fast_cpu_flag_supported", lambda: False)
+    monkeypatch.setattr(jplatform, "fast_cpu_flag_supported", lambda: False)
     assert flags("") == []
 
 
 _FAULTS_PER_CALL = """
 import resource, sys
-from jaxskill import _platform
+from jaxskill import platform as jplatform
 if sys.argv[1] == "keep":
-    assert _platform.keep_freed_memory()
+    assert jplatform.keep_freed_memory()
 import jax, jax.numpy as jnp
 # a 64 MiB temporary between two passes: above glibc's largest mmap threshold (32 MiB)
 f = jax.jit(lambda x: jnp.sum(jax.lax.optimization_barrier(jnp.sin(x)) * 2))
@@ -73,7 +73,7 @@ def _huge_pages_always() -> bool:
     return path.exists() and "[always]" in path.read_text()
 
 
-@pytest.mark.skipif(not _platform.glibc_linux(), reason="glibc only")
+@pytest.mark.skipif(not jplatform.glibc_linux(), reason="glibc only")
 @pytest.mark.skipif(_huge_pages_always(), reason="with huge pages always on, a fresh block faults 2 MiB at a time")
 def test_kept_memory_stops_a_jitted_functions_temporaries_page_faulting_on_every_call():
     """Without :func:`keep_freed_memory` every call maps its 64 MiB temporary afresh (one fault per 4 KiB page);
@@ -92,12 +92,12 @@ def test_kept_memory_stops_a_jitted_functions_temporaries_page_faulting_on_every
 
 def test_network_processes_keep_freed_memory_and_mjx_processes_do_not(monkeypatch):
     calls = []
-    monkeypatch.setattr(_platform, "keep_freed_memory", lambda: calls.append(1) or True)
+    monkeypatch.setattr(jplatform, "keep_freed_memory", lambda: calls.append(1) or True)
     monkeypatch.setenv("XLA_FLAGS", "")
-    _platform.use_fast_cpu_flags(mjx=False)
+    jplatform.use_fast_cpu_flags(mjx=False)
     assert calls == [1]
-    _platform.use_fast_cpu_flags()
-    _platform.use_fast_cpu_flags(mjx=False, keep_memory=False)
+    jplatform.use_fast_cpu_flags()
+    jplatform.use_fast_cpu_flags(mjx=False, keep_memory=False)
     assert calls == [1]
-    _platform.use_fast_cpu_flags(keep_memory=True)
+    jplatform.use_fast_cpu_flags(keep_memory=True)
     assert calls == [1, 1]

@@ -367,7 +367,7 @@ def _check_pinn():
 
 
 def _child(checks):
-    from jaxskill._platform import use_fast_cpu_flags
+    from jaxskill.platform import use_fast_cpu_flags
 
     use_fast_cpu_flags(host_devices=N_DEV)
     import time

@@ -302,7 +302,7 @@ def test_sharded_vmap_matches_vmap_on_two_host_devices():
     import sys
 
     code = """
-from jaxskill._platform import use_fast_cpu_flags
+from jaxskill.platform import use_fast_cpu_flags
 use_fast_cpu_flags(host_devices=2)
 import jax, jax.numpy as jnp, numpy as np
 from jaxskill.sim import engine

@@ -19,7 +19,7 @@ The TCN-MLP uses the first 25 (``emg``, ``joints``, ``axis``); the TCN-PINN all 
 ``target_ols``, the windowed OLS estimate of eq. 4 (what the thesis trained on), and ``target_true``, the
 subject's directional impedance along the pulse axis at the posture and co-contraction of the onset
 (:func:`jaxskill.human.directional_impedance`). (On a clean trial the 1-D OLS fit measures an apparent
-impedance between it and the diagonal of the 3-D endpoint impedance: benchmarks/NOTES.md.) Windows are
+impedance between it and the diagonal of the 3-D endpoint impedance.) Windows are
 QC-gated as in Srivastava 2025 (positive OLS parameters, peak force >= 0.8 N, peak displacement >= 2 mm);
 failing windows are kept and flagged in ``qc`` so nothing is dropped silently.
 """

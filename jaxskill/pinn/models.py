@@ -98,7 +98,7 @@ def _standardize(y, shift, eps: float):
     backend: the mean is a matrix-vector product of ``y`` itself plus ``mean(shift)`` (``u`` is never written
     out for it), the variance a batched dot of the centred values with themselves (no squares written
     out), and the backward is its own, ``rstd (g - mean(g) - x mean(g x))`` with ``x`` the output. Each of
-    these made the step faster, as measured in ``benchmarks/NOTES.md``."""
+    these made the step faster (measured against the plain formulas)."""
     return _standardize_fwd(y, shift, eps)[0]
 
 

@@ -42,11 +42,12 @@ class TrainConfig:
     ``warmup_epochs``: length of the cosine warm-up of lambda; ``physics``: the TCN-PINN's form of eq. 8,
     ``"axis"`` (default: Srivastava's eq. 5 along the pulse axis, which misses the force of the hand's off-axis
     motion) or ``"row"`` (the network also predicts the off-axis entries of each parameter's row and the force
-    is reconstructed from the 3-D motion, :func:`jaxskill.pinn.models.reconstructed_force`; what it did to the
-    estimates is in ``benchmarks/NOTES.md``). The TCN-MLP always uses the axis form. ``physics_params``: the
+    is reconstructed from the 3-D motion, :func:`jaxskill.pinn.models.reconstructed_force`; at full size on true
+    targets it beat lambda = 0 on held-out subjects, the axis form did not). The TCN-MLP always uses the axis form.
+    ``physics_params``: the
     estimates eq. 8 trains (default all three); the others enter its reconstructed force with their gradient
     stopped, so only the data loss fits them (on the simulated arm eq. 8's optimum for D lies furthest from the
-    true damping: ``benchmarks/NOTES.md``).
+    true damping).
     """
 
     kind: str = "pinn"

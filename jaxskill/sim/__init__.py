@@ -10,7 +10,7 @@ Srivastava 2025
 perturbation experiments with a coupled synthetic human).
 
 On the CPU, MJX needs XLA's ``--xla_cpu_use_fusion_emitters=false`` (set by
-:func:`jaxskill._platform.use_fast_cpu_flags` before JAX starts; the project's entry points do it):
+:func:`jaxskill.platform.use_fast_cpu_flags` before JAX starts; the project's entry points do it):
 without it a 6-link chain steps ~100x slower. :func:`~jaxskill.sim.engine.load` warns once when it is
 missing.
 """

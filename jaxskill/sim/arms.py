@@ -16,7 +16,7 @@ inertia is that of a solid cylinder along the link (radius ``radius``), a common
 Every arm has torque motors (``ctrl`` = joint torque, clamped to the limits), joint damping and
 armature (reflected rotor inertia), a site ``ft`` at the flange (the force/torque sensor) and a site
 ``ee`` at the tool tip. Joint limits and contacts are off: the differentiated path must stay
-constraint-free (MJX reverse-mode gradients are wrong with active constraints; see DESIGN.md).
+constraint-free (MJX reverse-mode gradients are wrong with active constraints).
 """
 
 from __future__ import annotations

@@ -23,7 +23,8 @@ import numpy as np
 from jaxtyping import Array, Float
 from mujoco import mjx
 
-from .. import _platform, control
+from .. import control
+from ..platform import FAST_CPU_FLAG, fast_cpu_flag_supported
 from . import arms
 
 REQUIRED_SITES = ("ee", "ft")
@@ -31,15 +32,15 @@ _warned_cpu_flag = False
 
 
 def _warn_slow_cpu() -> None:
-    """Warn once when MJX will run on XLA:CPU without the fast flag (DESIGN.md: ~100x slower)."""
+    """Warn once when MJX will run on XLA:CPU without the fast flag (deep chains run ~100x slower)."""
     global _warned_cpu_flag
-    if _warned_cpu_flag or jax.default_backend() != "cpu" or not _platform.fast_cpu_flag_supported():
+    if _warned_cpu_flag or jax.default_backend() != "cpu" or not fast_cpu_flag_supported():
         return
-    if _platform.FAST_CPU_FLAG not in os.environ.get("XLA_FLAGS", ""):
+    if FAST_CPU_FLAG not in os.environ.get("XLA_FLAGS", ""):
         _warned_cpu_flag = True
-        warnings.warn("MJX is running on the CPU without XLA_FLAGS=" + _platform.FAST_CPU_FLAG + "; deep "
+        warnings.warn("MJX is running on the CPU without XLA_FLAGS=" + FAST_CPU_FLAG + "; deep "
                       "kinematic chains then compile and step ~100x slower. Call "
-                      "jaxskill._platform.use_fast_cpu_flags() before importing jax (or export the flag).",
+                      "jaxskill.platform.use_fast_cpu_flags() before importing jax (or export the flag).",
                       RuntimeWarning, stacklevel=3)
 
 
@@ -95,7 +96,7 @@ def load(source: str = "ur5", *, n_arm: int | None = None, home=None) -> Arm:
     if jax.default_backend() == "cpu":
         # MJX's sparse mass-matrix path is an unrolled elimination over the tree, elementwise over the
         # batch; the dense one calls LAPACK per 6x6 matrix. Same physics, 1.1-1.3x the steps/s on XLA:CPU
-        # (benchmarks/NOTES.md). On a GPU MJX's default (dense for small trees) is kept.
+        # (measured on 2 cores). On a GPU MJX's default (dense for small trees) is kept.
         native.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
     ee = int(mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, "ee"))
     ft = int(mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, "ft"))
@@ -330,7 +331,7 @@ def sharded_vmap(fn, in_axes):
 
     On XLA:CPU one device spreads the tiny ops of an MJX step badly over its threads; declaring one host
     device per core (``use_fast_cpu_flags(host_devices=...)``) and sharding the batch runs ~2x faster on
-    2 cores (benchmarks/NOTES.md). On GPUs the same call spreads the batch over the cards.
+    2 cores. On GPUs the same call spreads the batch over the cards.
     """
     from .. import scale
 

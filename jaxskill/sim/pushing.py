@@ -8,7 +8,7 @@ sliding friction) are pushed in turn, 25 mm and 60 mm.
 
 Contacts are **smooth penalty forces** computed from the tool tip and applied through MJX as
 generalized forces, not MuJoCo contacts: MJX reverse-mode gradients are wrong when constraint rows are
-active (DESIGN.md), and a contact-free step is several times cheaper on the CPU. The button's plunger is
+active, and a contact-free step is several times cheaper on the CPU. The button's plunger is
 massless (its force is a function of the tip's depth); the bottle is a body on a slide joint along the
 push with smooth Coulomb friction, so it moves only while it is pushed harder than its friction.
 

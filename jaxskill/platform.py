@@ -1,8 +1,9 @@
 """Process-level XLA settings for the CPU paths the project runs (CLI, experiments, benchmarks, tests).
 
 XLA:CPU's fusion emitters make deep kinematic chains (MJX) compile and run orders of magnitude slower
-(measured in ../shared/DESIGN.md), while the same emitters make the TCN-PINN train step faster (94 against
-111 ms, benchmarks/NOTES.md), so a process that only trains networks keeps them (``mjx=False``). The flag
+(a 6-deep chain: ~1.8k against ~194k steps/s, 256 s against 8.6 s to compile at batch 1024 with mujoco-mjx
+3.17 and jax 0.10.2), while the same emitters make the TCN-PINN train step faster (94 against 111 ms), so a process
+that only trains networks keeps them (``mjx=False``). The flag
 has to be in ``XLA_FLAGS`` before JAX initializes its backend (the first computation), so entry points
 call :func:`use_fast_cpu_flags` first thing. The library itself never changes global settings at import.
 
@@ -10,7 +11,7 @@ For a process that trains networks the same call also keeps freed memory in the 
 (:func:`keep_freed_memory`): XLA:CPU allocates each executable's temporaries as one block per run (54 MB for
 the TCN-PINN train step), which glibc serves by ``mmap`` and unmaps on free, so every step page-faulted its
 temporaries in afresh (~6,600-13,000 faults per step). The step ran 1.25x faster with it, but compiling and
-simulating ran ~10 % slower (benchmarks/NOTES.md), so MJX processes keep glibc's defaults.
+simulating ran ~10 % slower, so MJX processes keep glibc's defaults.
 """
 
 from __future__ import annotations
