@@ -18,7 +18,8 @@ import sys
 
 CHILD = r"""
 import json, statistics, time, jax, jax.numpy as jnp, numpy as np
-from jaxskill import human as H, identify as I, perturb as P, signals as S
+from jaxskill import identify as I, signals as S
+from jaxskill.synth import human as H, perturb as P, trials
 rng = np.random.default_rng(0)
 t = np.arange(52) / 200.0
 e = 0.005 * (np.sin(2 * np.pi * rng.uniform(1.5, 3, (100000, 1)) * t) + 0.5 * np.sin(2 * np.pi * 7 * t))
@@ -28,7 +29,7 @@ arm = H.default_subject(); q = jnp.asarray(H.POSTURE_ZHANG2025); sch = P.sin2_sc
 x = jax.random.normal(jax.random.PRNGKey(0), (30000, 8)); sos = S.butter(4, (20.0, 450.0), 1000.0, "bandpass")
 kernels = {
     "fit_impedance": (jax.jit(lambda *z: I.fit_impedance(*z).K), args),
-    "perturbation_trial": (jax.jit(lambda k: H.simulate_perturbation_trial(k, arm, q, 0.3, sch).force),
+    "perturbation_trial": (jax.jit(lambda k: trials.simulate_perturbation_trial(k, arm, q, 0.3, sch).force),
                            [jax.random.PRNGKey(1)]),
     "sosfiltfilt": (jax.jit(lambda z: S.sosfiltfilt(sos, z)), [x]),
 }

@@ -292,14 +292,15 @@ def bench_population(cfg):
     import jax
     import jax.numpy as jnp
 
-    from jaxskill import human, identify, perturb, scale
+    from jaxskill import identify, scale
+    from jaxskill.synth import human, perturb, trials
 
     duration = 2.0 if cfg["quick"] else 10.0
     q = jnp.asarray(human.POSTURE_ZHANG2025)
 
     def subject(key, arm):
         k_s, k_t = jax.random.split(key)
-        rec = human.simulate_perturbation_trial(k_t, arm, q, 0.3, perturb.sin2_schedule(k_s, duration))
+        rec = trials.simulate_perturbation_trial(k_t, arm, q, 0.3, perturb.sin2_schedule(k_s, duration))
         fit = identify.identify(rec, discard=0.5)
         return fit.M, fit.B, fit.K, fit.count
 

@@ -4,7 +4,7 @@ The physics loss of Srivastava 2025 eq. 8 is a per-window least-squares fit of `
 pulse axis, so at its optimum the network would output the window's OLS estimate. This script simulates
 one trial of the dataset's protocol (90 s, 18 force pulses) per pose of ``human.POSES_SRIVASTAVA2025``
 and co-contraction level on ``human.default_subject()`` (reflex, tremor and sensor noise on), cuts the
-windows as ``jaxskill.pinn.make_dataset`` does, and prints the median over the pulses of the OLS estimate
+windows as ``jaxskill.synth.pinn_windows.make_dataset`` does, and prints the median over the pulses of the OLS estimate
 divided by the training truth (the directional impedance ``1 / (X^-1)_ii``) and by the diagonal ``X_ii``.
 
     PYTHONPATH=. python benchmarks/pinn_physics_bias.py [--levels 0.05 0.3] [--seed 3]
@@ -28,8 +28,10 @@ def main(argv=None):
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxskill import human, identify
-    from jaxskill.pinn.dataset import RATE, WINDOW, Protocol, _simulate_trial
+    from jaxskill import identify
+    from jaxskill.pinn.dataset import RATE, WINDOW
+    from jaxskill.synth import human
+    from jaxskill.synth.pinn_windows import Protocol, _simulate_trial
 
     proto, arm = Protocol(), human.default_subject()
     simulate = jax.jit(lambda k, q, level: _simulate_trial(k, arm, q, level, proto))

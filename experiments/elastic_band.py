@@ -35,41 +35,43 @@ import numpy as np
 
 PAPER = {"reproduction": "success", "subtask 1": "failure", "subtask 2": "success"}
 TASKS = {"reproduction": (10.0, 1.0), "subtask 1": (20.0, 1.0), "subtask 2": (20.0, 2.0)}
-from jaxskill.pipeline import ROBOT_GAIN  # noqa: E402  (the robot's stiffness is twice the human's)
+from jaxskill.sim.band import ROBOT_GAIN  # noqa: E402  (the robot's stiffness is twice the human's)
 
 
 def skill(key, geometry, dt_demo=0.01):
     """Demonstration -> one DMP of motion and stiffness -> reference and human stiffness at the sim step."""
-    from jaxskill.pipeline import band_skill
+    from jaxskill.sim import band
+    from jaxskill.synth import band as band_demo
 
-    sk = band_skill(key, geometry, dt_demo=dt_demo)
+    sk = band.learn_skill(band_demo.demonstration(key, geometry, dt=dt_demo))
     return sk.demo, sk.model, sk.reference, sk.dt
 
 
 def run(args):
     from tqdm import tqdm
 
-    from jaxskill import pipeline, tune
+    from jaxskill import tune
     from jaxskill.sim import band
+    from jaxskill.synth import band as band_demo
 
     geometry = band.BandGeometry()
     key = jax.random.PRNGKey(args.seed)
     k_demo, k_var = jax.random.split(key)
     print("demonstration (camera path + sEMG stiffness) -> DMP ...", flush=True)
-    sk = pipeline.band_skill(k_demo, geometry)
+    sk = band.learn_skill(band_demo.demonstration(k_demo, geometry))
     demo, model, x, dt = sk
-    runner = pipeline.BandRunner(sk, geometry)  # compiled once for every task (the band rating is traced)
+    runner = band.BandRunner(sk, geometry)  # compiled once for every task (the band rating is traced)
     arm, path = runner.arm, sk.path
     b = args.batch
     var = tune.sample_variations(k_var, b, geometry)  # band stiffness, stiffness estimate +-8 %, pole +-3 mm
 
     results, runs = {}, {}
     for name, (pounds, gain) in tqdm(TASKS.items(), desc=f"band tasks x {b} variations", unit="task"):
-        r, nom = runner.run(pounds, pipeline.stiffness_trajectory(sk, gain * ROBOT_GAIN), var)
+        r, nom = runner.run(pounds, band.stiffness_trajectory(sk, gain * ROBOT_GAIN), var)
         runs[f"{name} ({pounds:g} lb, x{gain:g})"] = nom
         results[name] = {"band_lb": pounds, "stiffness_gain": gain * ROBOT_GAIN, "paper": PAPER[name], **r}
     demo_t = np.arange(demo.position.shape[1]) * demo.dt
-    skill_fit = {"dmp_position_rmse_mm": pipeline.position_rmse_mm(sk, geometry), "batch": b}
+    skill_fit = {"dmp_position_rmse_mm": band.position_rmse_mm(sk, geometry), "batch": b}
     tuning = None if args.no_tune else tuned_task(args, model, path, arm, geometry, jax.random.fold_in(key, 7))
     return (results, skill_fit, runs, (demo_t, demo.position[0], ROBOT_GAIN * demo.stiffness[0]), path, dt,
             tuning)
@@ -79,10 +81,9 @@ def tuned_task(args, model, path, arm, geometry, key):
     """The 20 lb band with a tuned stiffness profile vs the paper's doubling and two search baselines."""
     import time
 
-    from jaxskill import tune
-    from jaxskill.pipeline import stiffness_dmp
+    from jaxskill import dmp, tune
 
-    stiff = stiffness_dmp(model)
+    stiff = dmp.select_channels(model, slice(3, 6))
     task = tune.make_task(path, stiff, pounds=20.0, geometry=geometry, robot_gain=ROBOT_GAIN, arm=arm)
     k_train, k_test = jax.random.split(key)
     train = tune.sample_variations(k_train, args.train, geometry)

@@ -40,8 +40,8 @@ PAPER = {"condition 1": "success, no obvious variance", "condition 2": "fails to
 
 def learn(key, n_demos, n_states, n_iter):
     """Demonstrations -> HSMM on [x, xd, k, F] -> k*, F* along demonstration 0 (sampled every dt_demo)."""
-    from jaxskill import demos as D
     from jaxskill import hsmm
+    from jaxskill.synth import pushing as D
 
     k_demo, k_fit = jax.random.split(key)
     dm = D.pushing_demonstrations(k_demo, n_demos)

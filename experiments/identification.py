@@ -6,7 +6,7 @@ K = T_K S + K0 (eq. 8). Prints the paper's tables beside ours and the ground tru
 OUT/results.json and OUT/emg_stiffness.png (the Figure 7 analog).
 
 Srivastava 2025 Fig. 2 analog, OUT/stiffness_poses.png: the subject's endpoint stiffness ellipsoids at the six
-static poses of :data:`jaxskill.human.POSES_SRIVASTAVA2025` at low and high co-contraction
+static poses of :data:`jaxskill.synth.human.POSES_SRIVASTAVA2025` at low and high co-contraction
 (:data:`POSE_LEVELS`), then, per level, the per-axis K identified from one perturbation trial at each pose
 (an axis-aligned ellipsoid: the per-axis fit has no off-diagonal terms) against the true 3x3 K.
 
@@ -45,8 +45,8 @@ def main(argv=None):
 
     from tqdm import tqdm
 
-    from jaxskill import human, protocols
     from jaxskill.io import atomic_write
+    from jaxskill.synth import human, protocols
 
     n_trials, duration = (1, 15.0) if args.quick else (3, 30.0)
     arm = human.default_subject()
@@ -111,7 +111,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     _plot(out / "emg_stiffness.png", res, levels)
     _plot_windows(out / "window_length.png", windows, window_err)
-    _plot_poses(out / "stiffness_poses.png", arm, poses)
+    _plot_poses(out / "stiffness_poses.png", poses)
     results = {
         "levels": levels, "S": S.tolist(), "K": K.tolist(), "B": B.tolist(),
         "true_K": res.true_K.tolist(), "true_B": res.true_B.tolist(),
@@ -146,14 +146,15 @@ def _window_study(arm, seed, n_trials, duration, ends, level=0.3):
 
     The voluntary correction starts ~100-140 ms after the onset, so longer windows mix it into the fit.
     """
-    from jaxskill import human, identify, perturb
+    from jaxskill import identify
+    from jaxskill.synth import human, perturb, trials
 
     q = jax.numpy.asarray(human.POSTURE_ZHANG2025)
     keys = jax.random.split(jax.random.PRNGKey(seed + 1000), n_trials)
 
     def trial(k):
         k_s, k_t = jax.random.split(k)
-        return human.simulate_perturbation_trial(k_t, arm, q, level, perturb.sin2_schedule(k_s, duration))
+        return trials.simulate_perturbation_trial(k_t, arm, q, level, perturb.sin2_schedule(k_s, duration))
 
     recs = jax.jit(jax.vmap(trial))(keys)
     truth = [np.diag(np.asarray(getattr(recs, f"truth_{p}")[0])) for p in "KBM"]
@@ -167,10 +168,11 @@ def _window_study(arm, seed, n_trials, duration, ends, level=0.3):
 
 
 def _pose_study(arm, seed, duration, levels=POSE_LEVELS):
-    """One sin^2 perturbation trial at each pose of :data:`jaxskill.human.POSES_SRIVASTAVA2025` and each
+    """One sin^2 perturbation trial at each pose of :data:`jaxskill.synth.human.POSES_SRIVASTAVA2025` and each
     co-contraction level: the per-axis K (eq. 6 fit, NaN where no window of an axis passed QC), the true
     3x3 endpoint K and the grip points (m), as nested lists ``[level][pose]``."""
-    from jaxskill import human, identify, perturb
+    from jaxskill import identify
+    from jaxskill.synth import human, perturb, trials
 
     poses = jax.numpy.asarray(human.POSES_SRIVASTAVA2025)
     lv = jax.numpy.asarray(levels, poses.dtype)
@@ -179,7 +181,7 @@ def _pose_study(arm, seed, duration, levels=POSE_LEVELS):
 
     def trial(k, q, level):
         k_s, k_t = jax.random.split(k)
-        rec = human.simulate_perturbation_trial(k_t, arm, q, level, perturb.sin2_schedule(k_s, duration))
+        rec = trials.simulate_perturbation_trial(k_t, arm, q, level, perturb.sin2_schedule(k_s, duration))
         return identify.identify(rec, discard=5.0).K, rec.truth_K
 
     run = jax.jit(jax.vmap(lambda ks, c: jax.vmap(lambda k, q: trial(k, q, c))(ks, poses)))
@@ -192,10 +194,9 @@ def _pose_study(arm, seed, duration, levels=POSE_LEVELS):
             "median_rel_error": float(np.median(err[np.isfinite(err)])) if np.isfinite(err).any() else float("nan")}
 
 
-def _plot_poses(path, arm, poses):
-    """Srivastava 2025 Fig. 2 analog: one row of the true ellipsoids at both levels
-    (:func:`jaxskill.plot.pose_ellipsoids`)
-    and one row per level of the identified (per-axis, diagonal) vs true K, all at one scale, in one PNG."""
+def _plot_poses(path, poses):
+    """Srivastava 2025 Fig. 2 analog: one row of the true ellipsoids at both levels and one row per level of the
+    identified (per-axis, diagonal) vs true K, all at one scale, in one PNG."""
     from PIL import Image
 
     from jaxskill import plot
@@ -206,8 +207,8 @@ def _plot_poses(path, arm, poses):
     K, true_K = np.asarray(poses["K"]), np.asarray(poses["true_K"])
     levels = poses["levels"]
     truth = {f"co-contraction {lv:.0%}": (true_K[i], centers) for i, lv in enumerate(levels)}
-    scale = plot._auto_scale(truth)  # the scale pose_ellipsoids picks for these groups: shared by every row
-    figs = [plot.pose_ellipsoids(arm, np.asarray(poses["poses"]), levels)]
+    scale = plot._auto_scale(truth)  # the scale of the truth's row, shared by every row
+    figs = [plot.stiffness_ellipsoids(truth, projections=("xy", "xz"), title="endpoint stiffness across poses")]
     for i, lv in enumerate(levels):
         # a pose whose per-axis fit failed QC on some axis (NaN) has no identified ellipsoid
         ok = np.all(np.isfinite(K[i]) & (K[i] > 0), axis=-1)

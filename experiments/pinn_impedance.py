@@ -1,7 +1,7 @@
 r"""Srivastava's impedance estimators on synthetic humans: the Table II and Table III analogs.
 
 Windows from a synthetic population by the thesis's protocol (6 static poses x low/high co-contraction x
-10/5 trials of 18 pulses, plus 5 dynamic trials; jaxskill.pinn.dataset), QC-gated. The training subjects'
+10/5 trials of 18 pulses, plus 5 dynamic trials; jaxskill.synth.pinn_windows), QC-gated. The training subjects'
 windows are split 80/10/10 (train / validation / held-out windows); further subjects are held out
 entirely. Table II: TCN-MLP, TCN-PINN (lambda = 0) and TCN-PINN (lambda = 0.4) trained on static trials
 and on static + dynamic trials; Table III: TCN-MLP on input subsets (static trials). Each configuration is
@@ -93,11 +93,11 @@ def configurations(targets, ablation: bool, *, extras: bool = True, **train):
 
 
 def _population(args):
-    from jaxskill import human
     from jaxskill.pinn import dataset
+    from jaxskill.synth import human, pinn_windows
 
-    proto = (dataset.Protocol(poses=(0, 3), reps_low=3, reps_high=2, reps_dynamic=2) if args.quick
-             else dataset.Protocol())
+    proto = (pinn_windows.Protocol(poses=(0, 3), reps_low=3, reps_high=2, reps_dynamic=2) if args.quick
+             else pinn_windows.Protocol())
     subjects = human.sample_population(jax.random.PRNGKey(args.seed), args.subjects + args.test_subjects,
                                        n_channels=dataset.N_EMG)
     return subjects, proto
@@ -106,10 +106,11 @@ def _population(args):
 def _make_windows(args, first: int, stop: int, path: Path):
     """Windows of subjects ``first .. stop - 1`` into ``path`` (a worker's share of the population)."""
     from jaxskill.pinn import dataset
+    from jaxskill.synth import pinn_windows
 
     subjects, proto = _population(args)
     part = jax.tree.map(lambda a: a[first:stop], subjects)
-    dataset.save(dataset.make_dataset(jax.random.PRNGKey(args.seed + 1), part, proto, first_subject=first), path)
+    dataset.save(pinn_windows.make_dataset(jax.random.PRNGKey(args.seed + 1), part, proto, first_subject=first), path)
 
 
 def build_windows(args, out: Path):

@@ -1,6 +1,6 @@
 """The adaptive-skills paper: segment, align and encode the water-lifting skill, then lift a full bottle in MJX.
 
-1. Six synthetic demonstrations (:func:`jaxskill.water.water_lifting_demonstrations`: 7 joint angles and a
+1. Six synthetic demonstrations (:func:`jaxskill.synth.water.water_lifting_demonstrations`: 7 joint angles and a
    stiffness indicator at 100 Hz, four with half a bottle and two with one third, as in the seed) are
    segmented by the BP-AR-HMM (:func:`jaxskill.segment.segment`, the adaptive-skills paper eq. 1-7) into sub-skills:
    Hamming error after Hungarian label matching, boundary F1 within +-0.25 s, whether reach and approach
@@ -110,7 +110,8 @@ def run_alignment(args, demos):
 
 
 def run_skill(demos, gtw_res, boundaries_per_demo):
-    from jaxskill import skills, water
+    from jaxskill import skills
+    from jaxskill.synth import water
 
     axis_b = skills.boundaries_on_axis(gtw_res.warps, boundaries_per_demo)
     skill = skills.build(gtw_res.mean, axis_b, demos.dt, smooth=3.0)
@@ -141,8 +142,9 @@ def sim_profile(k_indicator, axis_b, n_steps: int, hold_steps: int, scale: float
 
 
 def run_sim(original, general, axis_b, out: Path):
-    from jaxskill import plot, water
+    from jaxskill import plot
     from jaxskill.sim import engine, lifting
+    from jaxskill.synth import water
 
     arm = lifting.build()
     g = lifting.LiftGeometry()
@@ -220,8 +222,9 @@ def main(argv=None):
     args = parser.parse_args(argv)
     args.chains = args.chains or (4 if args.quick else 10)
     args.sweeps = args.sweeps or (150 if args.quick else 500)
-    from jaxskill import plot, water
+    from jaxskill import plot
     from jaxskill.io import atomic_write
+    from jaxskill.synth import water
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)

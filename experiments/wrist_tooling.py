@@ -102,7 +102,8 @@ def simulate_wrist(key, *, k, b, t0, duration=20.0, fs=100.0, sim_fs=1000.0, pla
 
 def forearm_emg_level(key, activation, fs=1000.0, duration=10.0):
     """Mean MVC-normalized envelope of four synthetic forearm channels held at ``activation``."""
-    from jaxskill import human, signals
+    from jaxskill import signals
+    from jaxskill.synth import human
 
     arm = human.default_subject(n_channels=4)
     n = int(duration * fs)

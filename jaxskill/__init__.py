@@ -1,38 +1,44 @@
 """jaxskill: transfer a person's variable-impedance skill to a robot, in JAX.
 
-Modules: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskill.perturb`
-(perturbation schedules), :mod:`jaxskill.human` (synthetic human population and perturbation trials),
-:mod:`jaxskill.identify` (endpoint impedance, sEMG-to-stiffness, wrist tools), :mod:`jaxskill.io`
-(recordings on disk), :mod:`jaxskill.dmp` (dynamic movement primitives for motion and stiffness),
-:mod:`jaxskill.gmm` (GMM by EM, GMR), :mod:`jaxskill.hsmm` (HSMM with Gaussian durations, HSMM-GMR),
-:mod:`jaxskill.demos` (synthetic task demonstrations),
-:mod:`jaxskill.segment` (BP-AR-HMM segmentation),
-:mod:`jaxskill.align` (DTW, soft-DTW, DTW barycenters, generalized time warping),
-:mod:`jaxskill.water` (synthetic water-lifting demonstrations),
-:mod:`jaxskill.skills` (segment-wise DMPs), :mod:`jaxskill.plot` (figures),
-:mod:`jaxskill.control` (admittance, joint and Cartesian impedance, IK), :mod:`jaxskill.sim` (the arm and
-the tasks in MuJoCo MJX; imported on demand), :mod:`jaxskill.tune` (stiffness profiles and admittance
-gains tuned by gradient through MJX rollouts; imported on demand, as it needs :mod:`jaxskill.sim`),
-:mod:`jaxskill.pinn` (TCN-MLP / TCN-PINN estimators), :mod:`jaxskill.render` (rollout animations: MuJoCo's
-renderer on EGL / OSMesa, a matplotlib fallback), :mod:`jaxskill.report` (a self-contained HTML page of a run).
+The public modules, by what they do:
+
+* signals and recordings: :mod:`jaxskill.signals` (sEMG and kinematics processing), :mod:`jaxskill.io`
+  (recordings on disk, importers, export);
+* impedance: :mod:`jaxskill.identify` (endpoint impedance, sEMG-to-stiffness, wrist tools),
+  :mod:`jaxskill.pinn` (TCN-MLP / TCN-PINN estimators);
+* skills: :mod:`jaxskill.dmp` (movement primitives for motion and stiffness), :mod:`jaxskill.gmm` (GMM by
+  EM, GMR), :mod:`jaxskill.hsmm` (HSMM with Gaussian durations, HSMM-GMR), :mod:`jaxskill.segment`
+  (BP-AR-HMM segmentation), :mod:`jaxskill.align` (DTW, soft-DTW, DTW barycenters, generalized time
+  warping), :mod:`jaxskill.skills` (segment-wise DMPs);
+* the robot: :mod:`jaxskill.control` (admittance, joint and Cartesian impedance, IK), :mod:`jaxskill.sim`
+  (the arms and tasks in MuJoCo MJX), :mod:`jaxskill.tune` (stiffness and admittance gains tuned by gradient
+  through MJX rollouts);
+* the synthetic world with ground truth: :mod:`jaxskill.synth` (human population, perturbation trials,
+  protocols, task demonstrations);
+* running and showing: :mod:`jaxskill.pipeline` (the end-to-end job), :mod:`jaxskill.plot`,
+  :mod:`jaxskill.render`, :mod:`jaxskill.report`, :mod:`jaxskill.scale` (many devices),
+  :mod:`jaxskill.platform` (XLA CPU settings), :mod:`jaxskill.checkpoint`.
+
+:mod:`jaxskill.sim`, :mod:`jaxskill.tune`, :mod:`jaxskill.pipeline` (MuJoCo MJX), :mod:`jaxskill.pinn`,
+:mod:`jaxskill.checkpoint` (orbax) and :mod:`jaxskill.plot` (matplotlib) are imported on first use (``jaxskill.sim`` or
+``from jaxskill import sim``); the others come with ``import jaxskill``.
 """
 
-from . import align as align
-from . import control as control
-from . import demos as demos
-from . import dmp as dmp
-from . import gmm as gmm
-from . import hsmm as hsmm
-from . import human as human
-from . import identify as identify
-from . import io as io
-from . import perturb as perturb
-from . import render as render
-from . import report as report
-from . import scale as scale
-from . import segment as segment
-from . import signals as signals
-from . import skills as skills
-from . import water as water
+import importlib
 
+# imported with ``import jaxskill``
+_EAGER = ("align", "control", "dmp", "gmm", "hsmm", "identify", "io", "platform", "render", "report", "scale",
+          "segment", "signals", "skills", "synth")
+# imported on first use (MuJoCo MJX, orbax and matplotlib take seconds to load)
+_ON_DEMAND = ("checkpoint", "pinn", "pipeline", "plot", "sim", "tune")
+__all__ = sorted(_EAGER + _ON_DEMAND)
 __version__ = "0.1.0"
+
+for _name in _EAGER:
+    importlib.import_module(f".{_name}", __name__)
+
+
+def __getattr__(name: str):
+    if name in _ON_DEMAND:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'jaxskill' has no attribute {name!r}")

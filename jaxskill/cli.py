@@ -30,7 +30,8 @@ def _simulate(args) -> int:
     import jax
     import jax.numpy as jnp
 
-    from jaxskill import human, io, perturb
+    from jaxskill import io
+    from jaxskill.synth import human, perturb, trials
 
     key = jax.random.PRNGKey(args.seed)
     k_subj, k_sched, k_trial = jax.random.split(key, 3)
@@ -47,8 +48,8 @@ def _simulate(args) -> int:
         bag_rates = {**DEVICE_RATES, **{k: float(v) for k, v in _kv_list(args.bag_rates or "", "bag-rates").items()}}
         bag_offsets = {k: float(v) for k, v in _kv_list(args.bag_offsets or "", "bag-offsets").items()}
     emg_fs = bag_rates["emg"] if bag_rates and bag_rates["emg"] != args.fs else None
-    rec = human.simulate_perturbation_trial(k_trial, arm, jnp.asarray(human.POSTURE_ZHANG2025),
-                                            args.cocontraction, sched, emg_fs=emg_fs)
+    rec = trials.simulate_perturbation_trial(k_trial, arm, jnp.asarray(human.POSTURE_ZHANG2025),
+                                             args.cocontraction, sched, emg_fs=emg_fs)
     out = Path(args.out)
     if args.bag:
         from jaxskill.io_export import to_rosbag
@@ -342,18 +343,19 @@ def _train_pinn(args) -> int:
     import jax
     import numpy as np
 
-    from jaxskill import human, io, plot
+    from jaxskill import io, plot
     from jaxskill.pinn import dataset, training
+    from jaxskill.synth import human, pinn_windows
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.windows is not None:
         ws = dataset.load(args.windows)
     else:
-        proto = dataset.Protocol(poses=(0, 3), reps_low=3, reps_high=2, reps_dynamic=2) if args.small \
-            else dataset.Protocol()
+        proto = pinn_windows.Protocol(poses=(0, 3), reps_low=3, reps_high=2, reps_dynamic=2) if args.small \
+            else pinn_windows.Protocol()
         subjects = human.sample_population(jax.random.PRNGKey(args.seed), args.subjects, n_channels=dataset.N_EMG)
-        ws = dataset.make_dataset(jax.random.PRNGKey(args.seed + 1), subjects, proto)
+        ws = pinn_windows.make_dataset(jax.random.PRNGKey(args.seed + 1), subjects, proto)
         dataset.save(ws, out / "windows.npz")
     if not args.dynamic:
         ws = ws.select(~ws.dynamic)
@@ -540,17 +542,18 @@ def _tune(args) -> int:
 
     import jax
 
-    from jaxskill import io, pipeline, plot
+    from jaxskill import io, plot
+    from jaxskill.sim import band
+    from jaxskill.synth import band as band_demo
 
     out = _timestamped_out(args.out)
     n_test, n_train, steps = (8, 2, 4) if args.quick else (args.test, args.train, args.steps)
     print(f"band skill (demonstration -> DMP), then tuning for the {args.band:g} lb band ...", flush=True)
     key = jax.random.PRNGKey(args.seed)
-    sk = pipeline.band_skill(jax.random.fold_in(key, 1))
-    runner = pipeline.BandRunner(sk)
-    rows, runs, info = pipeline.band_generalization(runner, jax.random.fold_in(key, 2), pounds=args.band,
-                                                    n_train=n_train, n_test=n_test, steps=steps,
-                                                    learning_rate=args.lr)
+    sk = band.learn_skill(band_demo.demonstration(jax.random.fold_in(key, 1)))
+    runner = band.BandRunner(sk)
+    rows, runs, info = band.band_generalization(runner, jax.random.fold_in(key, 2), pounds=args.band,
+                                                n_train=n_train, n_test=n_test, steps=steps, learning_rate=args.lr)
     t = [i * sk.dt for i in range(sk.reference.shape[0])]
     plot.admittance_tracking(t, sk.path, runs, path=out / "generalization.png")
     res = {"band_lb": args.band, "seed": args.seed, "profiles": rows, "tuning": info}

@@ -41,7 +41,8 @@ from jaxtyping import Array, Float
 
 from ._checks import as_float_array, check_choice, check_finite, check_positive, is_concrete
 
-__all__ = ["DMP", "fit", "rollout", "basis", "phase", "scale_channels", "save", "load", "FORMULATIONS"]
+__all__ = ["DMP", "fit", "rollout", "basis", "phase", "scale_channels", "select_channels", "save", "load",
+           "FORMULATIONS"]
 
 FORMULATIONS = ("park", "ijspeert", "movement_primitives")
 _ALPHA_Z = -math.log(0.01)
@@ -223,6 +224,14 @@ def scale_channels(dmp: DMP, factor, channels=None) -> DMP:
     w_scale = f if dmp.formulation != "ijspeert" else jnp.ones_like(f)
     return eqx.tree_at(lambda m: (m.weights, m.start, m.goal), dmp,
                        (dmp.weights * w_scale[:, None], dmp.start * f, dmp.goal * f))
+
+
+def select_channels(dmp: DMP, channels) -> DMP:
+    """The DMP of some of a DMP's channels (e.g. the stiffness channels 3:6 of a motion + stiffness DMP):
+    ``channels`` a slice or a sequence of indices. The channels keep their phase (``tau``)."""
+    idx = channels if isinstance(channels, slice) else np.asarray(channels, dtype=int)
+    return DMP(dmp.weights[idx], dmp.start[idx], dmp.goal[idx], dmp.tau, dmp.stiffness[idx], dmp.formulation,
+               dmp.overlap)
 
 
 def _forcing(dmp: DMP, s):

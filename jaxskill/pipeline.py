@@ -3,22 +3,20 @@
 :func:`run` chains the library's pieces:
 
 1. the perturbation experiment and endpoint-impedance identification
-   (:func:`jaxskill.protocols.zhang2025_protocol`: sin^2 perturbations at 10/30/50 % activation, B and K per
+   (:func:`jaxskill.synth.protocols.zhang2025_protocol`: sin^2 perturbations at 10/30/50 % activation, B and K per
    axis by least squares);
 2. the sEMG-to-stiffness map ``K = T_K S + K0`` fitted on those trials (eq. 8);
-3. an elastic-band demonstration (:func:`jaxskill.sim.band.demonstration`): a noisy camera hand path and
+3. an elastic-band demonstration (:func:`jaxskill.synth.band.demonstration`): a noisy camera hand path and
    sEMG, turned into stiffness by the *identified* map;
-4. one DMP of motion and stiffness (:func:`band_skill`);
+4. one DMP of motion and stiffness (:func:`jaxskill.sim.band.learn_skill`);
 5. reproduction on the UR5 in MJX with the 10 lb band (admittance, robot stiffness twice the human's);
 6. generalization to a heavier band (default 20 lb) with the original, doubled (the paper's rule) and
-   gradient-tuned (:mod:`jaxskill.tune`) stiffness profiles (:func:`band_generalization`).
+   gradient-tuned (:mod:`jaxskill.tune`) stiffness profiles (:func:`jaxskill.sim.band.band_generalization`).
 
 It writes ``OUT/report.md`` (tables and figures), ``OUT/results.json`` (atomically) and the figures, then
 ``OUT/report.html`` (:func:`html_report`: one self-contained page with the tables, the figures, stiffness
 ellipsoids of the identified and true K and along the reproduction, and ``OUT/reproduction.gif``, the
 10 lb reproduction rendered by :mod:`jaxskill.render`).
-The band helpers (:func:`band_skill`, :class:`BandRunner`, :func:`band_generalization`) are shared with
-``experiments/elastic_band.py`` and the ``jaxskill tune`` command.
 """
 
 from __future__ import annotations
@@ -32,10 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["ROBOT_GAIN", "BandSkill", "band_skill", "stiffness_dmp", "stiffness_trajectory", "BandRunner",
-           "band_generalization", "Sizes", "SIZES", "run", "report_markdown", "PLOTS", "html_report", "HTML_PLOTS"]
+__all__ = ["Sizes", "SIZES", "run", "report_markdown", "PLOTS", "html_report", "HTML_PLOTS"]
 
-ROBOT_GAIN = 2.0  # the robot's stiffness is twice the human's (Zhang et al. 2025, section 3.2)
 PLOTS = {"emg_stiffness.png": "sEMG-to-stiffness map (Zhang et al. 2025 Fig. 7 analog)",
          "fig10_reproduction.png": "reproduction with the 10 lb band (Zhang et al. 2025 Fig. 10 analog)",
          "fig11_generalization.png": "generalization: original, doubled and tuned stiffness (Fig. 11 analog)",
@@ -45,142 +41,6 @@ HTML_PLOTS = {"stiffness_identified.png": "endpoint stiffness ellipsoids: identi
                                           "at each activation level (Srivastava 2025 Fig. 2 style)",
               "stiffness_trajectory.png": "the robot's admittance stiffness ellipsoids along the 10 lb reproduction"}
 ANIMATION = "reproduction.gif"
-
-
-class BandSkill(NamedTuple):
-    """The learned band skill: the demonstration, the motion + stiffness DMP (6 channels: X, Y, Z
-    position, X, Y, Z human stiffness), its rollout ``reference (T, 6)`` at the sim step ``dt``."""
-
-    demo: object
-    model: object
-    reference: jax.Array
-    dt: float
-
-    @property
-    def path(self):
-        return self.reference[:, :3]
-
-
-def band_skill(key, geometry=None, *, arm=None, emg_map=None, dt_demo: float = 0.01, dt: float = 0.002,
-               n_basis: int = 50) -> BandSkill:
-    """Demonstration (camera path + sEMG stiffness, estimated by ``emg_map`` or the true map) -> smoothing
-    -> one DMP of motion and stiffness -> reference and human stiffness at the sim step ``dt``."""
-    from . import dmp
-    from .sim import band
-
-    geometry = band.BandGeometry() if geometry is None else geometry
-    demo = band.demonstration(key, geometry, dt=dt_demo, arm=arm, emg_map=emg_map)
-    y = jnp.concatenate(band.smooth_demonstration(demo), axis=1)
-    model = dmp.fit(y, dt_demo, n_basis=n_basis)
-    n = (y.shape[0] - 1) * int(round(dt_demo / dt)) + 1
-    x, _, _ = dmp.rollout(model, n, dt)
-    return BandSkill(demo, model, x, dt)
-
-
-def stiffness_dmp(model):
-    """The 3 stiffness channels (3:6) of a motion + stiffness DMP, as a DMP of their own."""
-    from . import dmp
-
-    return dmp.DMP(model.weights[3:], model.start[3:], model.goal[3:], model.tau, model.stiffness[3:],
-                   model.formulation, model.overlap)
-
-
-def stiffness_trajectory(skill: BandSkill, gain: float):
-    """The robot's stiffness ``(T, 3)``: the stiffness DMP scaled by ``gain`` (Zhang et al. 2025 doubles it) rolled
-    out."""
-    from . import dmp
-
-    scaled = dmp.scale_channels(skill.model, gain, channels=[3, 4, 5])
-    xs, _, _ = dmp.rollout(scaled, skill.reference.shape[0], skill.dt)
-    return xs[:, 3:]
-
-
-def position_rmse_mm(skill: BandSkill, geometry=None) -> float:
-    """RMSE of the DMP's reference path against the true (noise-free) demonstrated path, mm."""
-    from .sim import band
-
-    geometry = band.BandGeometry() if geometry is None else geometry
-    dt_demo = skill.demo.dt
-    sub = skill.reference[:: int(round(dt_demo / skill.dt)), :3]
-    return 1e3 * float(jnp.sqrt(jnp.mean((sub - band.reference_path(geometry, dt_demo)) ** 2)))
-
-
-class BandRunner:
-    """Batched (sharded over the devices) and nominal MJX band rollouts of a skill's path for any band
-    rating, stiffness trajectory and damping ratio: compiled once, shared by every task."""
-
-    def __init__(self, skill: BandSkill, geometry=None, arm=None):
-        from .sim import band, engine
-
-        self.geometry = band.BandGeometry() if geometry is None else geometry
-        self.arm = band.build(self.geometry) if arm is None else arm
-        self.skill = skill
-        path = skill.path
-        d0 = band.initial_state(self.arm, path)
-        geo, a = self.geometry, self.arm
-
-        def one(pounds, stiffness, damping_ratio, bs, ss, pole_top):
-            m = band.with_band(a.model, band.band_stiffness(pounds, geo) * bs)
-            return band.rollout(a, m, d0, path, stiffness * ss, geometry=geo, pole_top=pole_top,
-                                damping_ratio=damping_ratio)
-
-        self._batched = engine.sharded_vmap(one, (None, None, None, 0, 0, 0))
-        self._nominal = jax.jit(one)
-
-    def run(self, pounds, stiffness, var, damping_ratio=1.0):
-        """Roll out over the variations ``var`` (:class:`jaxskill.tune.Variations`) and once nominally.
-        Returns ``(summary dict, nominal dict of pos, stiffness, error, force)``."""
-        pounds, zeta = jnp.asarray(pounds, float), jnp.asarray(damping_ratio, float)
-        r = self._batched(pounds, stiffness, zeta, var.band_scale, var.stiffness_scale, var.pole_top)
-        nom = self._nominal(pounds, stiffness, zeta, 1.0, 1.0, self.geometry.pole_top)
-        summary = {
-            "band_lb": float(pounds), "variations": int(r.margin.shape[0]),
-            "success_rate": float(jnp.mean(r.success)), "margin_mm_mean": 1e3 * float(jnp.mean(r.margin)),
-            "margin_mm_min": 1e3 * float(jnp.min(r.margin)), "margin_mm_max": 1e3 * float(jnp.max(r.margin)),
-            "max_tracking_error_mm": 1e3 * float(jnp.mean(jnp.max(r.error, axis=1))),
-            "peak_band_force_N": float(jnp.mean(jnp.max(jnp.linalg.norm(r.force, axis=-1), axis=1))),
-            "mean_stiffness_N_per_m": float(jnp.mean(r.stiffness)),
-            "peak_stiffness_z_N_per_m": float(jnp.max(nom.stiffness[:, 2])),
-            "damping_ratio": float(zeta), "nominal_success": bool(nom.success),
-        }
-        runs = {"pos": np.asarray(nom.pos), "stiffness": np.asarray(nom.stiffness), "error": np.asarray(nom.error),
-                "force": np.asarray(nom.force)}
-        return summary, runs
-
-
-def band_generalization(runner: BandRunner, key, *, pounds: float = 20.0, n_train: int = 8, n_test: int = 32,
-                        steps: int = 20, learning_rate: float = 0.1, progress: bool = True):
-    """The heavier band with the original (x1), doubled (x2, the paper's rule) and tuned stiffness.
-
-    The tuned profile (:func:`jaxskill.tune.tune`: per-axis scale, goal, forcing weights and damping
-    ratio by Adam from the doubled one) is fitted on ``n_train`` variations; all three are rolled out on
-    the same ``n_test`` held-out ones by the runner. Returns ``(rows, nominal runs, tuning info)``.
-    """
-    from . import tune
-
-    skill, geometry = runner.skill, runner.geometry
-    task = tune.make_task(skill.path, stiffness_dmp(skill.model), pounds=pounds, geometry=geometry,
-                          robot_gain=ROBOT_GAIN, arm=runner.arm)
-    k_train, k_test = jax.random.split(key)
-    train = tune.sample_variations(k_train, n_train, geometry)
-    test = tune.sample_variations(k_test, n_test, geometry)
-    t0 = time.perf_counter()
-    res = tune.tune(task, train, steps=steps, learning_rate=learning_rate, init=tune.init_params(task, scale=2.0),
-                    progress=progress)
-    t_tune = time.perf_counter() - t0
-    profiles = {"original (x1)": (stiffness_trajectory(skill, ROBOT_GAIN), 1.0),
-                "doubled (x2, paper)": (stiffness_trajectory(skill, 2 * ROBOT_GAIN), 1.0),
-                "tuned (Adam)": (tune.stiffness_profile(task, res.profile), res.profile.damping_ratio)}
-    rows, runs = {}, {}
-    for name, (k, zeta) in profiles.items():
-        rows[name], runs[f"{name}, {pounds:g} lb"] = runner.run(pounds, k, test, zeta)
-    rows["tuned (Adam)"].update({"scale_xyz": [round(float(v), 3) for v in res.profile.scale],
-                                 "rollouts": int(res.rollouts)})
-    info = {"train_variations": n_train, "held_out_variations": n_test, "steps": steps,
-            "learning_rate": learning_rate, "rollouts": int(res.rollouts), "seconds": round(t_tune, 1),
-            "loss_history": [float(v) for v in res.loss], "grad_all_finite": bool(np.all(res.grad_finite)),
-            "train_success_rate": float(res.success_rate)}
-    return rows, runs, info
 
 
 class Sizes(NamedTuple):
@@ -207,8 +67,10 @@ def run(out, *, seed: int = 0, band_lb: float = 20.0, quick: bool = False, sizes
 
     Returns the results dict (also in ``OUT/results.json``).
     """
-    from . import human, io, plot, protocols, tune
+    from . import io, plot, tune
     from .sim import band
+    from .synth import band as band_demo
+    from .synth import human, protocols
 
     if not band_lb > 0:
         raise ValueError(f"--band must be a positive rating in pounds, got {band_lb!r}.")
@@ -249,8 +111,8 @@ def run(out, *, seed: int = 0, band_lb: float = 20.0, quick: bool = False, sizes
               t_start)
     t0 = time.perf_counter()
     geometry = band.BandGeometry()
-    skill = band_skill(k_demo, geometry, arm=arm, emg_map=res.emg_map)
-    demo = skill.demo
+    demo = band_demo.demonstration(k_demo, geometry, arm=arm, emg_map=res.emg_map)
+    skill = band.learn_skill(demo)
     est, true = np.asarray(demo.stiffness[0]), np.asarray(demo.true_stiffness[0])
     emg["demo_stiffness_rmse_N_per_m"] = np.sqrt(np.mean((est - true) ** 2, axis=0)).tolist()
     emg["demo_stiffness_rel_rmse"] = float(np.sqrt(np.mean((est - true) ** 2)) / np.mean(true))
@@ -258,22 +120,23 @@ def run(out, *, seed: int = 0, band_lb: float = 20.0, quick: bool = False, sizes
     s_level = (est - res.emg_map.K0) / res.emg_map.T_K
     via_true = s_level * res.true_T_K + res.true_K0
     emg["demo_stiffness_rel_rmse_true_map"] = float(np.sqrt(np.mean((via_true - true) ** 2)) / np.mean(true))
-    skill_fit = {"dmp_position_rmse_mm": position_rmse_mm(skill, geometry), "n_basis": int(skill.model.n_basis),
+    skill_fit = {"dmp_position_rmse_mm": band.position_rmse_mm(skill, geometry),
+                 "n_basis": int(skill.model.n_basis),
                  "duration_s": float(skill.model.tau), "demo_samples": int(demo.position.shape[1])}
     timings["demonstration_dmp"] = time.perf_counter() - t0
 
     _progress(4, total, f"reproduction in MJX, 10 lb band, {sizes.n_test} variations (compiling + simulating)",
               t_start)
     t0 = time.perf_counter()
-    runner = BandRunner(skill, geometry)
+    runner = band.BandRunner(skill, geometry)
     test = tune.sample_variations(k_var, sizes.n_test, geometry)
-    repro, repro_run = runner.run(10.0, stiffness_trajectory(skill, ROBOT_GAIN), test)
+    repro, repro_run = runner.run(10.0, band.stiffness_trajectory(skill, band.ROBOT_GAIN), test)
     timings["reproduction"] = time.perf_counter() - t0
 
     _progress(5, total, f"generalization to the {band_lb:g} lb band: tuning ({sizes.steps} Adam steps x "
                         f"{sizes.n_train} variations), then original / doubled / tuned on {sizes.n_test}", t_start)
     t0 = time.perf_counter()
-    rows, gen_runs, tuning = band_generalization(runner, k_gen, pounds=band_lb, n_train=sizes.n_train,
+    rows, gen_runs, tuning = band.band_generalization(runner, k_gen, pounds=band_lb, n_train=sizes.n_train,
                                                  n_test=sizes.n_test, steps=sizes.steps)
     timings["generalization"] = time.perf_counter() - t0
 
@@ -281,7 +144,7 @@ def run(out, *, seed: int = 0, band_lb: float = 20.0, quick: bool = False, sizes
     t = np.arange(skill.reference.shape[0]) * skill.dt
     demo_t = np.arange(demo.position.shape[1]) * demo.dt
     plot.admittance_tracking(t, skill.path, {"reproduction (10 lb, x2)": repro_run},
-                             demo=(demo_t, demo.position[0], ROBOT_GAIN * demo.stiffness[0]),
+                             demo=(demo_t, demo.position[0], band.ROBOT_GAIN * demo.stiffness[0]),
                              path=out / "fig10_reproduction.png")
     plot.admittance_tracking(t, skill.path, gen_runs, path=out / "fig11_generalization.png")
     _plot_loss(out / "tuning_loss.png", tuning["loss_history"])
@@ -302,7 +165,8 @@ def run(out, *, seed: int = 0, band_lb: float = 20.0, quick: bool = False, sizes
 def _identification_ellipsoids(results: dict, subject, path):
     """Identified per-axis K (diagonal) against the subject's true 3x3 endpoint K at each activation level,
     side by side (the level's ellipsoids are placed 0.25 m apart along x for display)."""
-    from . import human, plot
+    from . import plot
+    from .synth import human
 
     idn = results["identification"]
     q = jnp.asarray(human.POSTURE_ZHANG2025, subject.k_gain.dtype)

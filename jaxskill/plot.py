@@ -14,8 +14,7 @@ with ``path``, writes a PNG atomically).
   segment boundaries (the adaptive-skills paper Fig. 7(a)).
 * :func:`stiffness_ellipsoids`: endpoint stiffness ellipsoids (3x3 K, eigen-decomposition of its symmetric
   part: :func:`stiffness_axes`, :func:`ellipsoid_surface`, :func:`ellipse_outline`) in 3-D and projected
-  onto coordinate planes, along a trajectory or across poses; :func:`pose_ellipsoids` draws the synthetic
-  human's at Srivastava's poses for low and high co-contraction (Srivastava 2025 Fig. 2).
+  onto coordinate planes, along a trajectory or across poses (Srivastava 2025 Fig. 2).
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ import numpy as np
 
 __all__ = ["dmp_reproduction", "gmm_ellipses", "hsmm_states", "loss_curves", "parity", "segmentation", "alignment",
            "stiffness_generalization", "emg_stiffness", "stiffness_axes", "ellipsoid_surface", "ellipse_outline",
-           "stiffness_ellipsoids", "pose_ellipsoids", "save", "pyplot"]
+           "stiffness_ellipsoids", "save", "pyplot"]
 
 
 def pyplot():
@@ -308,7 +307,7 @@ def stiffness_generalization(profiles: dict, boundaries, dt: float, *, ylabel="s
 
 def emg_stiffness(res, *, paper=None, path=None):
     """Zhang et al. 2025 Fig. 7 analog: per axis the identified K of each trial against its sEMG level ``S``, the
-    fitted map ``K = T_K S + K0`` and the true one. ``res``: a :class:`jaxskill.protocols.ProtocolResult`
+    fitted map ``K = T_K S + K0`` and the true one. ``res``: a :class:`jaxskill.synth.protocols.ProtocolResult`
     (numpy or JAX arrays); ``paper``: optionally ``{"T_K": (3,), "K0": (3,)}`` drawn dotted."""
     plt = pyplot()
     S, K = np.asarray(res.S), np.asarray(res.K)
@@ -501,22 +500,3 @@ def stiffness_ellipsoids(groups: dict, *, scale: float | None = None, trajectory
         save(fig, path)
         plt.close(fig)
     return fig
-
-
-def pose_ellipsoids(arm=None, poses=None, levels=(0.1, 0.6), *, projections=("xy", "xz"), path=None):
-    """Srivastava 2025 Fig. 2 analog: the synthetic human's endpoint stiffness ellipsoids at the grip point of
-    each pose ``(P, 5)`` (default :data:`jaxskill.human.POSES_SRIVASTAVA2025`) for low and high
-    co-contraction ``levels`` (blue and grey), from :func:`jaxskill.human.endpoint_impedance`."""
-    import jax
-
-    from . import human
-
-    arm = human.default_subject() if arm is None else arm
-    poses = np.asarray(human.POSES_SRIVASTAVA2025 if poses is None else poses)
-    centers = np.asarray(jax.vmap(lambda q: human.forward_kinematics(arm, q))(poses))
-    groups = {}
-    for lv in levels:
-        k = jax.vmap(lambda q, c=lv: human.endpoint_impedance(arm, q, c).K)(poses)
-        groups[f"co-contraction {lv:.0%}"] = (np.asarray(k), centers)
-    return stiffness_ellipsoids(groups, projections=projections, title="endpoint stiffness across poses",
-                                path=path)

@@ -16,7 +16,8 @@ Examples (static configuration goes in with :func:`functools.partial`; ``in_axes
 argument whether it is batched (0) or shared by every item (None))::
 
     from functools import partial
-    from jaxskill import dmp, gmm, hsmm, human, identify, protocols, scale
+    from jaxskill import dmp, gmm, hsmm, identify, scale
+    from jaxskill.synth import human, protocols
 
     mesh = scale.batch_mesh()                                   # all devices
     # population simulation + identification: keys (B, 2), subjects = human.sample_population(key, B)

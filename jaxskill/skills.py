@@ -349,7 +349,7 @@ def boundaries_on_axis(warps, boundaries) -> np.ndarray:
 
     Args:
         warps: ``(m, L)`` fractional sample index of each demonstration at every common sample
-            (:attr:`jaxskill.align.GTWResult.warps`, or :attr:`jaxskill.water.WaterDemos.warps`).
+            (:attr:`jaxskill.align.GTWResult.warps`, or :attr:`jaxskill.synth.water.WaterDemos.warps`).
         boundaries: ``(m, S + 1)`` segment boundaries of each demonstration in its samples (first 0,
             last its length).
 

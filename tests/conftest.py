@@ -35,7 +35,7 @@ def quiet_subject():
     import equinox as eqx
     import jax.numpy as jnp
 
-    from jaxskill import human
+    from jaxskill.synth import human
 
     return eqx.tree_at(lambda a: (a.reflex_gain, a.tremor_force, a.activation_jitter), human.default_subject(),
                        (jnp.array(0.0), jnp.array(0.0), jnp.array(0.0)))

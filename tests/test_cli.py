@@ -193,7 +193,7 @@ def _mass_spring_recording(M=1.5, B=30.0, K=400.0):
     """sin^2 displacements (Zhang et al. 2025 eq. 11) of a hand that is exactly f = M a + B v + K e per axis."""
     import jax.numpy as jnp
 
-    from jaxskill.perturb import sin2_profile
+    from jaxskill.synth.perturb import sin2_profile
 
     fs, n = 1000.0, 6000
     t = np.arange(n) / fs

@@ -23,7 +23,7 @@ def test_identification_quick(tmp_path):
     import jax
     from PIL import Image
 
-    from jaxskill import human
+    from jaxskill.synth import human
 
     poses = saved["poses"]
     Kp, Kt = np.asarray(poses["K"]), np.asarray(poses["true_K"])

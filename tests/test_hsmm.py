@@ -56,7 +56,7 @@ def test_forward_equals_brute_force(x64, k, t_max, n):
 
 
 def _pushing(n_demos=15, seed=0):
-    from jaxskill.demos import pushing_demonstrations
+    from jaxskill.synth.pushing import pushing_demonstrations
 
     return pushing_demonstrations(jax.random.PRNGKey(seed), n_demos)
 

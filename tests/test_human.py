@@ -3,7 +3,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxskill import human as H
+from jaxskill.synth import human as H
+from jaxskill.synth import trials
 
 Q = jnp.asarray(H.POSTURE_ZHANG2025)
 APPENDIX_B = {"M": (0.092, 1.082), "B": (3.46, 57.0), "K": (97.29, 1282.18)}
@@ -69,13 +70,13 @@ def test_trial_simulation_force_satisfies_hand_dynamics(x64):
     """Noise-free, no tremor/correction: the measured force is M a + B v + K e of the true matrices."""
     from conftest import quiet_subject
 
-    from jaxskill import perturb
+    from jaxskill.synth import perturb
 
     arm = quiet_subject()
     sched = perturb.sin2_schedule(jax.random.PRNGKey(0), 3.0)
     q = jnp.asarray(H.POSTURE_ZHANG2025, jnp.float64)
-    rec = H.simulate_perturbation_trial(jax.random.PRNGKey(1), arm, q, 0.3, sched,
-                                        noise=H.SensorNoise(force=0.0, force_offset=0.0, position=0.0))
+    rec = trials.simulate_perturbation_trial(jax.random.PRNGKey(1), arm, q, 0.3, sched,
+                                        noise=trials.SensorNoise(force=0.0, force_offset=0.0, position=0.0))
     x, f = np.asarray(rec.position), np.asarray(rec.force)
     v = np.gradient(x, 1e-3, axis=0)
     a = np.gradient(v, 1e-3, axis=0)

@@ -3,9 +3,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxskill import human as H
 from jaxskill import identify as I
-from jaxskill import perturb, protocols
+from jaxskill.synth import human as H
+from jaxskill.synth import perturb, protocols, trials
 
 
 def _windows(key, n, T=52, M=0.8, B=20.0, K=400.0, noise=0.05):
@@ -115,8 +115,8 @@ def test_pulse_protocol_measures_directional_stiffness():
     arm = quiet_subject()
     q = jnp.asarray(H.POSTURE_ZHANG2025)
     sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), 60.0)
-    quiet = H.SensorNoise(force=0.0, force_offset=0.0, position=0.0)
-    rec = jax.jit(lambda k: H.simulate_perturbation_trial(k, arm, q, 0.3, sched, noise=quiet))(
+    quiet = trials.SensorNoise(force=0.0, force_offset=0.0, position=0.0)
+    rec = jax.jit(lambda k: trials.simulate_perturbation_trial(k, arm, q, 0.3, sched, noise=quiet))(
         jax.random.PRNGKey(1))
     _, _, k_dir = H.directional_impedance(H.Impedance(rec.truth_M, rec.truth_B, rec.truth_K))
     res = I.identify(rec, rate=None, lowpass=None, savgol=0.015)
@@ -132,7 +132,7 @@ def test_identify_coupled_recovers_full_matrices():
     arm = quiet_subject()
     q = jnp.asarray(H.POSTURE_ZHANG2025)
     sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), 120.0)
-    rec = jax.jit(lambda k: H.simulate_perturbation_trial(k, arm, q, 0.3, sched))(jax.random.PRNGKey(1))
+    rec = jax.jit(lambda k: trials.simulate_perturbation_trial(k, arm, q, 0.3, sched))(jax.random.PRNGKey(1))
     full = I.identify_coupled(rec, rate=None, lowpass=None, savgol=0.015)
     k_true, b_true = np.asarray(rec.truth_K), np.asarray(rec.truth_B)
     assert int(full.n_windows) >= 20 and np.all(np.asarray(full.r2) > 0.95)

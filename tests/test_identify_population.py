@@ -8,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxskill import human, protocols
+from jaxskill.synth import human, protocols
 
 
 @pytest.mark.slow

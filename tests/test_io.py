@@ -6,14 +6,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxskill import human as H
-from jaxskill import io, perturb
+from jaxskill import io
+from jaxskill.synth import human as H
+from jaxskill.synth import perturb, trials
 
 
 @pytest.fixture(scope="module")
 def rec():
     sched = perturb.sin2_schedule(jax.random.PRNGKey(0), 3.0)
-    return H.simulate_perturbation_trial(jax.random.PRNGKey(1), H.default_subject(),
+    return trials.simulate_perturbation_trial(jax.random.PRNGKey(1), H.default_subject(),
                                          jnp.asarray(H.POSTURE_ZHANG2025), 0.3, sched)
 
 
@@ -37,7 +38,7 @@ def test_csv_roundtrip_with_separate_emg_clock(rec, tmp_path):
     io.save_csv(rec, tmp_path / "trial.csv")
     _same(rec, io.load(tmp_path / "trial.csv"))
     sched = perturb.sin2_schedule(jax.random.PRNGKey(0), 2.0)
-    rec2 = H.simulate_perturbation_trial(jax.random.PRNGKey(1), H.default_subject(),
+    rec2 = trials.simulate_perturbation_trial(jax.random.PRNGKey(1), H.default_subject(),
                                          jnp.asarray(H.POSTURE_ZHANG2025), 0.3, sched, emg_fs=2000.0)
     io.save_csv(rec2, tmp_path / "two.csv")
     assert (tmp_path / "two.emg.csv").exists()

@@ -471,14 +471,14 @@ def _experiment(protocol, duration, fs, seed=0):
     import jax
     import jax.numpy as jnp
 
-    from jaxskill import human, perturb
+    from jaxskill.synth import human, perturb, trials
 
     k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
     if protocol == "sin2":
         sched = perturb.sin2_schedule(k1, duration, fs)
     else:
         sched = perturb.force_pulse_schedule(k1, duration, fs, lead_in=0.5, jitter=0.5)
-    rec = human.simulate_perturbation_trial(k2, human.default_subject(), jnp.asarray(human.POSTURE_ZHANG2025), 0.3,
+    rec = trials.simulate_perturbation_trial(k2, human.default_subject(), jnp.asarray(human.POSTURE_ZHANG2025), 0.3,
                                             sched, emg_fs=RATES["emg"])
     v = np.asarray(sched.valid)
     import equinox as eqx

@@ -2,7 +2,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxskill import perturb as P
+from jaxskill.synth import perturb as P
 
 
 def test_sin2_schedule_follows_eq11():

@@ -4,16 +4,16 @@ import jax
 import numpy as np
 import pytest
 
-from jaxskill import human
-from jaxskill.pinn import dataset as D
 from jaxskill.pinn import training as T
+from jaxskill.synth import human
+from jaxskill.synth import pinn_windows as W
 
 
 @pytest.fixture(scope="module")
 def unseen_subject():
     """QC-passed windows of one subject outside every training population (~1 min on 2 cores)."""
     subject = human.sample_population(jax.random.PRNGKey(123), 1, n_channels=7)
-    ws = D.make_dataset(jax.random.PRNGKey(7), subject, D.Protocol(poses=(1,), reps_low=2, reps_high=2,
+    ws = W.make_dataset(jax.random.PRNGKey(7), subject, W.Protocol(poses=(1,), reps_low=2, reps_high=2,
                                                                     reps_dynamic=1, duration=30.0, pulses=6),
                         progress=False)
     return ws.select(ws.qc)

@@ -7,18 +7,20 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxskill import checkpoint, human, perturb
+from jaxskill import checkpoint
 from jaxskill.pinn import dataset as D
 from jaxskill.pinn import models as pinn_models
 from jaxskill.pinn import training as T
+from jaxskill.synth import human, perturb, trials
+from jaxskill.synth import pinn_windows as W
 
-SMALL = D.Protocol(poses=(0,), reps_low=2, reps_high=1, reps_dynamic=1, duration=30.0, pulses=6)
+SMALL = W.Protocol(poses=(0,), reps_low=2, reps_high=1, reps_dynamic=1, duration=30.0, pulses=6)
 
 
 @pytest.fixture(scope="module")
 def windows():
     subjects = human.sample_population(jax.random.PRNGKey(0), 2, n_channels=7)
-    return D.make_dataset(jax.random.PRNGKey(1), subjects, SMALL, progress=False)
+    return W.make_dataset(jax.random.PRNGKey(1), subjects, SMALL, progress=False)
 
 
 def test_dataset_follows_the_protocol(windows):
@@ -70,10 +72,10 @@ def test_dynamic_trial_follows_the_path_and_keeps_the_physics():
     path = jnp.stack([0.05 * (1 - jnp.cos(2 * jnp.pi * t / 2.0)), 0 * t, 0 * t], 1)
     sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), n / fs, fs, magnitude=1e-9, lead_in=1.0)
     q = jnp.asarray(human.POSES_SRIVASTAVA2025[0])
-    noise = human.SensorNoise(force=0.0, force_offset=0.0, position=0.0)
-    rec = human.simulate_perturbation_trial(jax.random.PRNGKey(1), arm, q, 0.05, sched, path=path, noise=noise)
+    noise = trials.SensorNoise(force=0.0, force_offset=0.0, position=0.0)
+    rec = trials.simulate_perturbation_trial(jax.random.PRNGKey(1), arm, q, 0.05, sched, path=path, noise=noise)
     np.testing.assert_allclose(rec.position, path, atol=1e-6)
-    rig = human.RobotRig()
+    rig = trials.RobotRig()
     d_s = 2 * rig.damping_ratio * np.sqrt(rig.impedance_stiffness * rig.mass)
     v = np.gradient(np.asarray(path), 1 / fs, axis=0)
     a = np.gradient(v, 1 / fs, axis=0)
@@ -97,9 +99,9 @@ def test_dataset_round_trip_and_errors(windows, tmp_path):
     with pytest.raises(FileNotFoundError):
         D.load(tmp_path / "missing.npz")
     with pytest.raises(ValueError, match="too short"):
-        D.Protocol(duration=20.0)
+        W.Protocol(duration=20.0)
     with pytest.raises(ValueError, match="7 sEMG channels"):
-        D.make_dataset(jax.random.PRNGKey(0), human.sample_population(jax.random.PRNGKey(0), 1), SMALL)
+        W.make_dataset(jax.random.PRNGKey(0), human.sample_population(jax.random.PRNGKey(0), 1), SMALL)
     with pytest.raises(ValueError, match="unknown channel group"):
         D.channel_indices(["emg", "eeg"])
 

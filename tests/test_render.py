@@ -243,8 +243,8 @@ def test_task_animations_follow_mjx_rollouts(tmp_path):
     import jax.numpy as jnp
 
     from jaxskill import signals
-    from jaxskill.demos import pushing_demonstrations
     from jaxskill.sim import engine, lifting, pushing
+    from jaxskill.synth.pushing import pushing_demonstrations
 
     g = lifting.LiftGeometry()
     arm = lifting.build()

@@ -177,8 +177,9 @@ def test_pipeline_html_tables(tmp_path):
 @pytest.mark.slow
 def test_pipeline_html_report(tmp_path):
     """The pipeline's page from a finished run: tables, the ellipsoid figures and the animation, all embedded."""
-    from jaxskill import human, pipeline
+    from jaxskill import pipeline
     from jaxskill.sim import band
+    from jaxskill.synth import human
 
     scene = band.build()
     path = np.asarray(band.reference_path(band.BandGeometry(), 0.02))

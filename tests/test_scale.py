@@ -132,13 +132,14 @@ def _check_population():
     import jax
     import jax.numpy as jnp
 
-    from jaxskill import human, identify, perturb
+    from jaxskill import identify
+    from jaxskill.synth import human, perturb, trials
 
     q = jnp.asarray(human.POSTURE_ZHANG2025)
 
     def trial(key, arm):
         k_s, k_t = jax.random.split(key)
-        rec = human.simulate_perturbation_trial(k_t, arm, q, 0.3, perturb.sin2_schedule(k_s, 3.0))
+        rec = trials.simulate_perturbation_trial(k_t, arm, q, 0.3, perturb.sin2_schedule(k_s, 3.0))
         fit = identify.identify(rec, discard=0.5)
         return fit.M, fit.B, fit.K, fit.count
 
@@ -154,7 +155,8 @@ def _check_identify():
     import jax
     import jax.numpy as jnp
 
-    from jaxskill import human, identify
+    from jaxskill import identify
+    from jaxskill.synth import human
 
     q = jnp.asarray(human.POSTURE_ZHANG2025)
     t = jnp.arange(52) / 200.0

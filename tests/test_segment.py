@@ -398,7 +398,7 @@ def test_segment_var2_in_float32():
     """VAR(2) on the smooth water-lifting demonstrations in float32: every score and likelihood of the
     traces is finite and the phases are found (with the lags themselves as regressors the first sweeps
     gave NaN, all four chains stuck at one score, and a Hamming error of 0.54)."""
-    from jaxskill import water
+    from jaxskill.synth import water
 
     jax.config.update("jax_enable_x64", True)
     try:

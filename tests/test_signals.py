@@ -74,7 +74,7 @@ def test_resample_recovers_a_slow_sine(x64):
 
 
 def test_emg_envelopes_scale_with_activation():
-    from jaxskill import human
+    from jaxskill.synth import human
 
     arm = human.default_subject()
     key = jax.random.PRNGKey(0)

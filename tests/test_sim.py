@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from jaxskill import dmp, human, identify, perturb, signals
-from jaxskill.sim import arms, band, engine, lifting, pushing, rig
+from jaxskill import dmp, identify, signals
+from jaxskill.sim import arms, band, engine, lifting, pushing
+from jaxskill.synth import band as band_demo
+from jaxskill.synth import human, perturb, rig
 
 
 @pytest.mark.parametrize("name", sorted(arms.ARMS))
@@ -112,7 +114,7 @@ def test_inverse_kinematics_reaches_and_flags():
 def band_skill():
     """The demonstration's DMP (motion + stiffness) and the scene."""
     g = band.BandGeometry()
-    demo = band.demonstration(jax.random.PRNGKey(0), g)
+    demo = band_demo.demonstration(jax.random.PRNGKey(0), g)
     y = jnp.concatenate(band.smooth_demonstration(demo), axis=1)
     model = dmp.fit(y, 0.01, n_basis=30)
     x, _, _ = dmp.rollout(model, (y.shape[0] - 1) * 5 + 1, 0.002)
@@ -191,7 +193,7 @@ def test_band_bad_input(band_skill):
 def test_pushing_conditions():
     """Condition 1 pushes both objects, condition 2 fails the button, condition 3 pushes with more force
     variance across scene variations (the multimodal HSMM paper Table 1, Fig. 8), using a demonstration's k and F."""
-    from jaxskill.demos import pushing_demonstrations
+    from jaxskill.synth.pushing import pushing_demonstrations
 
     dm = pushing_demonstrations(jax.random.PRNGKey(0), 1)
     n = int(dm.mask[0].sum())

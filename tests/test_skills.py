@@ -3,8 +3,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxskill import skills, water
-from jaxskill.demos import waypoint_path
+from jaxskill import skills
+from jaxskill.sim.paths import waypoint_path
+from jaxskill.synth import water
 
 
 @pytest.fixture(autouse=True)

@@ -4,9 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxskill import human as H
 from jaxskill import identify as I
-from jaxskill import protocols
+from jaxskill.synth import human as H
+from jaxskill.synth import protocols
 
 
 def _rotations(n):

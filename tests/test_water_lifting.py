@@ -2,7 +2,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxskill import water
+from jaxskill.synth import water
 
 
 @pytest.fixture(autouse=True)

@@ -1,14 +1,15 @@
 """Physics-informed impedance estimators (Srivastava 2025 section II-B): TCN-MLP and TCN-PINN.
 
 * :mod:`~jaxskill.pinn.models`: the networks (equinox), the losses of eq. 5-8 and the metrics of eq. 9-11.
-* :mod:`~jaxskill.pinn.dataset`: windows of the synthetic population by Srivastava's protocol (:func:`make_dataset`).
+* :mod:`~jaxskill.pinn.dataset`: the window sets the networks train on, cut from force-pulse recordings
+  (:func:`~jaxskill.pinn.dataset.pulse_windows`; the synthetic population's are made by
+  :func:`jaxskill.synth.pinn_windows.make_dataset`).
 * :mod:`~jaxskill.pinn.training`: training (:func:`fit`), evaluation, estimator checkpoints and the shipped
   pretrained estimator (:func:`load_pretrained`).
 """
 
-from .dataset import Protocol as Protocol
 from .dataset import WindowSet as WindowSet
-from .dataset import make_dataset as make_dataset
+from .dataset import pulse_windows as pulse_windows
 from .models import CHANNELS_MLP as CHANNELS_MLP
 from .models import CHANNELS_PINN as CHANNELS_PINN
 from .models import TARGETS as TARGETS

@@ -3,11 +3,10 @@
 :mod:`~jaxskill.sim.arms` (UR5 and iiwa 7 MJCF from published parameters), :mod:`~jaxskill.sim.engine`
 (loading, observation, the step1/step2 control step as one ``lax.scan``, IK), :mod:`~jaxskill.sim.servo`
 (the inner position loop of a position-commanded arm), and one module per task:
-:mod:`~jaxskill.sim.band` (Zhang et al. 2025, admittance), :mod:`~jaxskill.sim.pushing` (the multimodal HSMM paper,
-joint
-impedance), :mod:`~jaxskill.sim.lifting` (the adaptive-skills paper), :mod:`~jaxskill.sim.rig` (Zhang et al. 2025 and
-Srivastava 2025
-perturbation experiments with a coupled synthetic human).
+:mod:`~jaxskill.sim.band` (Zhang et al. 2025, admittance), :mod:`~jaxskill.sim.pushing` (the multimodal HSMM
+paper, joint impedance) and :mod:`~jaxskill.sim.lifting` (the adaptive-skills paper); reference paths through
+waypoints in :mod:`~jaxskill.sim.paths`. The perturbation rig, where a synthetic human's hand is coupled to the
+arm, belongs to the synthetic world (:mod:`jaxskill.synth.rig`).
 
 On the CPU, MJX needs XLA's ``--xla_cpu_use_fusion_emitters=false`` (set by
 :func:`jaxskill.platform.use_fast_cpu_flags` before JAX starts; the project's entry points do it):
@@ -27,8 +26,8 @@ from . import arms as arms
 from . import band as band
 from . import engine as engine
 from . import lifting as lifting
+from . import paths as paths
 from . import pushing as pushing
-from . import rig as rig
 from . import servo as servo
 from .engine import Arm as Arm
 from .engine import load as load

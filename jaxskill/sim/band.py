@@ -15,9 +15,17 @@ sensor reads of the band (the band's tension along the band).
 
 A band is rated by the force that stretches it over the pole: a 10 lb band needs 44.5 N at the pole
 top, a 20 lb band twice that (``band_stiffness``).
+
+The skill on the task: :func:`learn_skill` turns a demonstration into one DMP of motion and stiffness,
+:class:`BandRunner` rolls a skill out over many band variations at once (compiled once), and
+:func:`band_generalization` compares the original, doubled (the paper's rule) and gradient-tuned
+(:mod:`jaxskill.tune`) stiffness on a heavier band.
 """
 
 from __future__ import annotations
+
+import time
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -26,12 +34,13 @@ import numpy as np
 from jaxtyping import Array, Float
 from mujoco import mjx
 
-from .. import control
+from .. import control, dmp
 from .._checks import as_float_array, check_finite, is_concrete
-from ..demos import loaded_demonstration, waypoint_path
 from . import arms, engine, servo
+from .paths import waypoint_path
 
 LBF = 4.4482216  # N per pound-force
+ROBOT_GAIN = 2.0  # the robot's stiffness is twice the human's (Zhang et al. 2025, section 3.2)
 
 
 class BandGeometry(eqx.Module):
@@ -200,13 +209,121 @@ def smooth_demonstration(demo):
     return pos, stiff
 
 
-def demonstration(key, geometry: BandGeometry = BandGeometry(), *, dt: float = 0.01, pounds: float = 10.0,
-                  arm=None, emg_map=None):
-    """Zhang et al.'s demonstration: the synthetic human carries the band along :func:`reference_path`,
-    relaxed until the band is taut and stiffening with its tension (:func:`jaxskill.demos.loaded_demonstration`).
-    The hand path is in the robot's frame (the camera-to-robot calibration is taken as known). ``emg_map``:
-    the sEMG-to-stiffness map the stiffness is estimated with (default: the subject's true one)."""
-    path = reference_path(geometry, dt)
-    length = jnp.linalg.norm(path - jnp.asarray(geometry.anchor), axis=1)
-    tension = band_stiffness(pounds, geometry) * jnp.maximum(length - geometry.rest_length, 0.0)
-    return loaded_demonstration(key, path, tension, dt, arm=arm, emg_map=emg_map)
+# --------------------------------------------------------------------------- the learned skill on the task
+
+
+class BandSkill(NamedTuple):
+    """The learned band skill: the demonstration, the motion + stiffness DMP (6 channels: X, Y, Z
+    position, X, Y, Z human stiffness), its rollout ``reference (T, 6)`` at the sim step ``dt``."""
+
+    demo: object
+    model: object
+    reference: jax.Array
+    dt: float
+
+    @property
+    def path(self):
+        return self.reference[:, :3]
+
+
+def learn_skill(demo, *, dt: float = 0.002, n_basis: int = 50) -> BandSkill:
+    """A band demonstration (``position`` and ``stiffness`` ``(1, T, 3)`` sampled every ``demo.dt`` s, e.g.
+    :func:`jaxskill.synth.band.demonstration`) -> smoothing (:func:`smooth_demonstration`) -> one DMP of
+    motion and stiffness -> reference and human stiffness at the sim step ``dt``."""
+    y = jnp.concatenate(smooth_demonstration(demo), axis=1)
+    model = dmp.fit(y, demo.dt, n_basis=n_basis)
+    n = (y.shape[0] - 1) * int(round(demo.dt / dt)) + 1
+    x, _, _ = dmp.rollout(model, n, dt)
+    return BandSkill(demo, model, x, dt)
+
+
+def stiffness_trajectory(skill: BandSkill, gain: float):
+    """The robot's stiffness ``(T, 3)``: the stiffness DMP scaled by ``gain`` (Zhang et al. 2025 doubles it) rolled
+    out."""
+    scaled = dmp.scale_channels(skill.model, gain, channels=[3, 4, 5])
+    xs, _, _ = dmp.rollout(scaled, skill.reference.shape[0], skill.dt)
+    return xs[:, 3:]
+
+
+def position_rmse_mm(skill: BandSkill, geometry=None) -> float:
+    """RMSE of the DMP's reference path against the true (noise-free) demonstrated path, mm."""
+    geometry = BandGeometry() if geometry is None else geometry
+    dt_demo = skill.demo.dt
+    sub = skill.reference[:: int(round(dt_demo / skill.dt)), :3]
+    return 1e3 * float(jnp.sqrt(jnp.mean((sub - reference_path(geometry, dt_demo)) ** 2)))
+
+
+class BandRunner:
+    """Batched (sharded over the devices) and nominal MJX band rollouts of a skill's path for any band
+    rating, stiffness trajectory and damping ratio: compiled once, shared by every task."""
+
+    def __init__(self, skill: BandSkill, geometry=None, arm=None):
+        self.geometry = BandGeometry() if geometry is None else geometry
+        self.arm = build(self.geometry) if arm is None else arm
+        self.skill = skill
+        path = skill.path
+        d0 = initial_state(self.arm, path)
+        geo, a = self.geometry, self.arm
+
+        def one(pounds, stiffness, damping_ratio, bs, ss, pole_top):
+            m = with_band(a.model, band_stiffness(pounds, geo) * bs)
+            return rollout(a, m, d0, path, stiffness * ss, geometry=geo, pole_top=pole_top,
+                                damping_ratio=damping_ratio)
+
+        self._batched = engine.sharded_vmap(one, (None, None, None, 0, 0, 0))
+        self._nominal = jax.jit(one)
+
+    def run(self, pounds, stiffness, var, damping_ratio=1.0):
+        """Roll out over the variations ``var`` (:class:`jaxskill.tune.Variations`) and once nominally.
+        Returns ``(summary dict, nominal dict of pos, stiffness, error, force)``."""
+        pounds, zeta = jnp.asarray(pounds, float), jnp.asarray(damping_ratio, float)
+        r = self._batched(pounds, stiffness, zeta, var.band_scale, var.stiffness_scale, var.pole_top)
+        nom = self._nominal(pounds, stiffness, zeta, 1.0, 1.0, self.geometry.pole_top)
+        summary = {
+            "band_lb": float(pounds), "variations": int(r.margin.shape[0]),
+            "success_rate": float(jnp.mean(r.success)), "margin_mm_mean": 1e3 * float(jnp.mean(r.margin)),
+            "margin_mm_min": 1e3 * float(jnp.min(r.margin)), "margin_mm_max": 1e3 * float(jnp.max(r.margin)),
+            "max_tracking_error_mm": 1e3 * float(jnp.mean(jnp.max(r.error, axis=1))),
+            "peak_band_force_N": float(jnp.mean(jnp.max(jnp.linalg.norm(r.force, axis=-1), axis=1))),
+            "mean_stiffness_N_per_m": float(jnp.mean(r.stiffness)),
+            "peak_stiffness_z_N_per_m": float(jnp.max(nom.stiffness[:, 2])),
+            "damping_ratio": float(zeta), "nominal_success": bool(nom.success),
+        }
+        runs = {"pos": np.asarray(nom.pos), "stiffness": np.asarray(nom.stiffness), "error": np.asarray(nom.error),
+                "force": np.asarray(nom.force)}
+        return summary, runs
+
+
+def band_generalization(runner: BandRunner, key, *, pounds: float = 20.0, n_train: int = 8, n_test: int = 32,
+                        steps: int = 20, learning_rate: float = 0.1, progress: bool = True):
+    """The heavier band with the original (x1), doubled (x2, the paper's rule) and tuned stiffness.
+
+    The tuned profile (:func:`jaxskill.tune.tune`: per-axis scale, goal, forcing weights and damping
+    ratio by Adam from the doubled one) is fitted on ``n_train`` variations; all three are rolled out on
+    the same ``n_test`` held-out ones by the runner. Returns ``(rows, nominal runs, tuning info)``.
+    """
+    from .. import tune  # tune builds on this module
+
+    skill, geometry = runner.skill, runner.geometry
+    task = tune.make_task(skill.path, dmp.select_channels(skill.model, slice(3, 6)), pounds=pounds, geometry=geometry,
+                          robot_gain=ROBOT_GAIN, arm=runner.arm)
+    k_train, k_test = jax.random.split(key)
+    train = tune.sample_variations(k_train, n_train, geometry)
+    test = tune.sample_variations(k_test, n_test, geometry)
+    t0 = time.perf_counter()
+    res = tune.tune(task, train, steps=steps, learning_rate=learning_rate, init=tune.init_params(task, scale=2.0),
+                    progress=progress)
+    t_tune = time.perf_counter() - t0
+    profiles = {"original (x1)": (stiffness_trajectory(skill, ROBOT_GAIN), 1.0),
+                "doubled (x2, paper)": (stiffness_trajectory(skill, 2 * ROBOT_GAIN), 1.0),
+                "tuned (Adam)": (tune.stiffness_profile(task, res.profile), res.profile.damping_ratio)}
+    rows, runs = {}, {}
+    for name, (k, zeta) in profiles.items():
+        rows[name], runs[f"{name}, {pounds:g} lb"] = runner.run(pounds, k, test, zeta)
+    rows["tuned (Adam)"].update({"scale_xyz": [round(float(v), 3) for v in res.profile.scale],
+                                 "rollouts": int(res.rollouts)})
+    info = {"train_variations": n_train, "held_out_variations": n_test, "steps": steps,
+            "learning_rate": learning_rate, "rollouts": int(res.rollouts), "seconds": round(t_tune, 1),
+            "loss_history": [float(v) for v in res.loss], "grad_all_finite": bool(np.all(res.grad_finite)),
+            "train_success_rate": float(res.success_rate)}
+    return rows, runs, info

@@ -1,7 +1,7 @@
 """The multimodal HSMM paper's push-push task on the arm under joint-space impedance control (eq. 14-19, Table 1, Fig.
 8).
 
-The scene matches :func:`jaxskill.demos.pushing_demonstrations`: in the table plane (demonstration
+The scene matches :func:`jaxskill.synth.pushing.pushing_demonstrations`: in the table plane (demonstration
 coordinates ``(u, v)``: ``u`` along the push, ``v`` sideways) a spring-loaded button fixed to the table
 (contact plane ``u = 0.20`` m, 400 N/m, 3 N preload) and a free bottle (``u = 0.35`` m, 0.6 kg, 2.5 N of
 sliding friction) are pushed in turn, 25 mm and 60 mm.

@@ -3,7 +3,7 @@ Srivastava 2025).
 
 The hand is a body on three world-aligned slide joints (its mass ``m_h``, gravity-compensated by the
 subject) that feels the subject's endpoint stiffness and damping, ``f = -K (x_h - x_0) - B v_h``
-(3x3, from :func:`jaxskill.human.endpoint_impedance`); it is coupled to the tool tip by a stiff
+(3x3, from :func:`jaxskill.synth.human.endpoint_impedance`); it is coupled to the tool tip by a stiff
 spring-damper (the grip, ``grip_stiffness`` 1e5 N/m), whose force is what the flange F/T sensor reads.
 Two protocols:
 
@@ -13,7 +13,7 @@ Two protocols:
 * ``"pulses"`` (Srivastava 2025, iiwa 7 in Cartesian impedance, eq. 1): translational stiffness ~0 (10 N/m),
   damping ratio 0.9, orientation and null-space posture held, gravity compensated, plus the commanded
   8 N pulses; the hand moves freely off the pushed axis, so a per-axis fit measures
-  ``1 / (X^-1)_ii`` (:func:`jaxskill.human.directional_impedance`).
+  ``1 / (X^-1)_ii`` (:func:`jaxskill.synth.human.directional_impedance`).
 
 The returned :class:`jaxskill.io.Recording` (encoder-derived tool position, F/T force with sensor
 noise) goes straight into :func:`jaxskill.identify.identify`. The hand's inertia is isotropic here
@@ -29,10 +29,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .. import control, human
+from .. import control
 from ..io import Recording
-from ..perturb import Schedule
-from . import arms, engine, servo
+from ..sim import arms, engine, servo
+from . import human, trials
+from .perturb import Schedule
 
 
 class RigParams(eqx.Module):
@@ -49,7 +50,7 @@ class RigParams(eqx.Module):
     rot_damping: float = eqx.field(static=True, default=10.0)
     null_stiffness: float = eqx.field(static=True, default=20.0)
     null_damping: float = eqx.field(static=True, default=2.0)
-    noise: human.SensorNoise = human.SensorNoise()
+    noise: trials.SensorNoise = trials.SensorNoise()
 
 
 ARM_FOR = {"sin2": "ur5", "pulses": "iiwa7"}

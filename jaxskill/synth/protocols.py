@@ -17,7 +17,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from . import human, identify, perturb, signals
+from .. import identify, signals
+from . import human, perturb, trials
 
 __all__ = ["ProtocolResult", "zhang2025_protocol", "reference_emg", "true_emg_stiffness_map"]
 
@@ -71,7 +72,7 @@ def zhang2025_protocol(key, arm: human.HumanArm, *, q=None, levels=(0.1, 0.3, 0.
     Args:
         key: PRNG key.
         arm: one subject.
-        q: posture ``(5,)`` (default :data:`jaxskill.human.POSTURE_ZHANG2025`).
+        q: posture ``(5,)`` (default :data:`jaxskill.synth.human.POSTURE_ZHANG2025`).
         levels: held activation levels (fractions of MVIC).
         n_trials: trials per level.
         duration: trial length, s.
@@ -93,7 +94,7 @@ def zhang2025_protocol(key, arm: human.HumanArm, *, q=None, levels=(0.1, 0.3, 0.
     def trial(k, level):
         k_s, k_t = jax.random.split(k)
         schedule = perturb.sin2_schedule(k_s, duration, fs)
-        rec = human.simulate_perturbation_trial(k_t, arm, q, level, schedule)
+        rec = trials.simulate_perturbation_trial(k_t, arm, q, level, schedule)
         fit = identify.identify(rec, model=model, discard=discard, **window_options)
         s = signals.emg_envelope(rec.emg, fs, pipeline="zhang2025", rest=lo, mvic=hi)
         return fit.M, fit.B, fit.K, fit.count, jnp.mean(s[start:])

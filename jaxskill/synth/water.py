@@ -69,7 +69,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._checks import check_choice
+from .._checks import check_choice
 
 __all__ = ["WaterDemos", "water_lifting_demonstrations", "lift_stiffness", "PHASES", "PRIMITIVES",
            "PHASE_PRIMITIVE", "NOMINAL_DURATIONS", "LOADS", "SEED_LOADS", "BASE_STIFFNESS"]
@@ -177,7 +177,7 @@ class WaterDemos(eqx.Module):
 
     def aligned(self) -> Float[Array, "N L 8"]:
         """Every demonstration's observations resampled on the canonical axis through its true warp."""
-        from .align import apply_warp
+        from ..align import apply_warp
 
         return jax.vmap(lambda x, w, n: apply_warp(x, w, x_len=n))(self.observations(), self.warps, self.lengths)
 

@@ -16,9 +16,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from . import human, signals
+from .. import signals
+from ..sim.paths import minimum_jerk
+from . import human
 
-__all__ = ["Demonstrations", "pushing_demonstrations", "loaded_demonstration", "minimum_jerk", "waypoint_path"]
+__all__ = ["Demonstrations", "pushing_demonstrations"]
 
 
 class Demonstrations(eqx.Module):
@@ -38,30 +40,6 @@ class Demonstrations(eqx.Module):
     dt: float = eqx.field(static=True)
 
 
-def minimum_jerk(u):
-    """Minimum-jerk profile ``10 u^3 - 15 u^4 + 6 u^5`` on ``u`` in [0, 1]."""
-    u = jnp.clip(u, 0.0, 1.0)
-    return 10 * u**3 - 15 * u**4 + 6 * u**5
-
-
-def waypoint_path(points, durations, dt: float):
-    """A path through ``points`` ``(S + 1, d)`` with minimum-jerk segments of ``durations`` ``(S,)`` s
-    (rest at every waypoint), sampled every ``dt`` s: ``(T, d)``."""
-    points = np.asarray(points, dtype=float)
-    durations = np.asarray(durations, dtype=float)
-    if points.ndim != 2 or points.shape[0] != durations.shape[0] + 1:
-        raise ValueError(f"points must have shape ({durations.shape[0] + 1}, d) for {durations.shape[0]} "
-                         f"durations, got {points.shape}.")
-    edges = np.concatenate([[0.0], np.cumsum(durations)])
-    t = np.arange(int(round(edges[-1] / dt)) + 1) * dt
-    seg = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(durations) - 1)
-    u = (t - edges[seg]) / durations[seg]
-    s = np.asarray(minimum_jerk(jnp.asarray(u)))[:, None]
-    return jnp.asarray(points[seg] + (points[seg + 1] - points[seg]) * s)
-
-
-# (waypoint (x, y) at the end of the segment [m], nominal duration [s], activation, contact kind);
-# x is the pushing direction along the table, y sideways from the button to the bottle.
 _PUSH_SEGMENTS = (
     ((0.20, 0.00), 1.2, 0.05, "free"),    # reach the button
     ((0.225, 0.00), 0.8, 0.35, "button"),  # push it 25 mm against its spring
@@ -114,14 +92,6 @@ def _push_demonstrator(key, arm, q, emg_fs):
     return t_k, k0, signals.emg_envelope_levels(rest, emg_fs), signals.emg_envelope_levels(mvic, emg_fs)
 
 
-@eqx.filter_jit
-def _emg_stiffness_level(key, arm, activation, emg_fs, rest_lvl, mvic_lvl):
-    """Smoothed activation -> synthesized sEMG -> Zhang et al.'s normalized envelope ``S`` (and the activation)."""
-    act = jnp.clip(signals.sosfiltfilt(signals.butter(2, 2.0, emg_fs), activation), 0.0, 1.0)
-    emg = human.synthesize_emg(key, arm, act, emg_fs)
-    return signals.emg_envelope(emg, emg_fs, pipeline="zhang2025", rest=rest_lvl, mvic=mvic_lvl), act
-
-
 def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     k_dur, k_emg, k_force, k_pos = jax.random.split(key, 4)
     nominal = np.array([s[1] for s in _PUSH_SEGMENTS])
@@ -154,7 +124,7 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     n_e = int(round((n_max - 1) * dt * emg_fs)) + 1
     t_e = np.arange(n_e) / emg_fs
     act = np.interp(t_e + 0.2, t, act_target)
-    s_level, act_smooth = _emg_stiffness_level(k_emg, arm, jnp.asarray(act), emg_fs, rest_lvl, mvic_lvl)
+    s_level, act_smooth = human.emg_stiffness_level(k_emg, arm, jnp.asarray(act), emg_fs, rest_lvl, mvic_lvl)
     stiff = np.interp(t, t_e, np.asarray(t_k * s_level + k0))
     stiff_true = np.interp(t, t_e, np.asarray(t_k * act_smooth + k0))
     # the force sensor and the camera are noisy
@@ -166,62 +136,3 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     return (jnp.asarray(pad(pos2)), jnp.asarray(pad(vel2)), jnp.asarray(pad(stiff[:, None])),
             jnp.asarray(pad(force[:, None])), jnp.asarray(mask), jnp.asarray(bounds),
             jnp.asarray(pad(stiff_true[:, None])))
-
-
-def loaded_demonstration(key, path, load, dt: float, *, arm: human.HumanArm | None = None, rest: float = 0.1,
-                         peak: float = 0.7, lead: float = 0.15, emg_fs: float = 1000.0,
-                         camera_noise: float = 0.003, emg_map=None) -> Demonstrations:
-    """One demonstration in which the demonstrator stiffens with the task's load (Zhang et al.'s elastic band).
-
-    The co-contraction follows the load, ``rest + (peak - rest) * load / max(load)``, a ``lead`` s ahead
-    (people stiffen in anticipation); the sEMG is synthesized from it and processed by Zhang et al.'s
-    pipeline, and the subject's per-axis map K = T_K S + K0 at the Zhang et al. 2025 posture gives the
-    endpoint stiffness (X, Y, Z). The hand path is seen by a skeleton-tracking camera: white noise of
-    ``camera_noise`` m (a Kinect v2's palm joint is ~mm-noisy).
-
-    Args:
-        key: PRNG key.
-        path: ``(T, 3)`` hand path (m), sampled every ``dt`` s.
-        load: ``(T,)`` the task's load (e.g. band tension, N); only its shape matters.
-        dt: sample period, s.
-        arm: demonstrator (default: the built-in subject).
-        emg_map: the sEMG-to-stiffness map to estimate the stiffness with (an
-            :class:`jaxskill.identify.EmgStiffnessMap`, e.g. identified by
-            :func:`jaxskill.protocols.zhang2025_protocol`); default: the subject's true map.
-
-    Returns:
-        :class:`Demonstrations` with one demonstration: ``position`` (noisy), ``velocity``, ``stiffness``
-        ``(1, T, 3)`` (sEMG-estimated), ``true_stiffness`` (from the activation), ``force`` = ``load``.
-    """
-    arm = human.default_subject() if arm is None else arm
-    path = np.asarray(path, dtype=float)
-    load = np.asarray(load, dtype=float)
-    n = path.shape[0]
-    if path.ndim != 2 or path.shape[1] != 3:
-        raise ValueError(f"path must have shape (T, 3), got {path.shape}.")
-    if load.shape != (n,):
-        raise ValueError(f"load must have shape ({n},) to match path, got {load.shape}.")
-    q = jnp.asarray(human.POSTURE_ZHANG2025)
-    t_k = jnp.diag(jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c).K)(0.0))
-    k0 = jnp.diag(human.endpoint_impedance(arm, q, 0.0).K)
-    t_k_est, k0_est = (t_k, k0) if emg_map is None else (jnp.asarray(emg_map.T_K), jnp.asarray(emg_map.K0))
-    if t_k_est.shape != (3,) or k0_est.shape != (3,):
-        raise ValueError(f"emg_map must hold one (T_K, K0) per axis, shapes (3,), got {t_k_est.shape} and "
-                         f"{k0_est.shape}.")
-    k_ref, k_emg, k_cam = jax.random.split(key, 3)
-    from .protocols import reference_emg
-
-    rest_emg, mvic_emg = reference_emg(k_ref, arm, emg_fs, duration=10.0)
-    rest_lvl = signals.emg_envelope_levels(rest_emg, emg_fs)
-    mvic_lvl = signals.emg_envelope_levels(mvic_emg, emg_fs)
-    t = np.arange(n) * dt
-    t_e = np.arange(int(round((n - 1) * dt * emg_fs)) + 1) / emg_fs
-    target = rest + (peak - rest) * load / max(float(load.max()), 1e-9)
-    act = np.interp(t_e + lead, t, target)
-    s_level, act_smooth = _emg_stiffness_level(k_emg, arm, jnp.asarray(act), emg_fs, rest_lvl, mvic_lvl)
-    stiff = np.stack([np.interp(t, t_e, np.asarray(t_k_est[i] * s_level + k0_est[i])) for i in range(3)], axis=1)
-    stiff_true = np.stack([np.interp(t, t_e, np.asarray(t_k[i] * act_smooth + k0[i])) for i in range(3)], axis=1)
-    seen = path + camera_noise * np.asarray(jax.random.normal(k_cam, path.shape))
-    one = lambda a: jnp.asarray(a)[None]  # noqa: E731
-    return Demonstrations(one(seen), one(np.gradient(path, dt, axis=0)), one(stiff), one(load[:, None]),
-                          jnp.ones((1, n), bool), jnp.asarray([[0, n - 1]], jnp.int32), one(stiff_true), float(dt))

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ._checks import check_positive
+from .._checks import check_positive
 
 __all__ = ["Schedule", "sin2_schedule", "force_pulse_schedule", "sin2_profile", "random_directions"]
 
