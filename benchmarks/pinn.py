@@ -352,7 +352,7 @@ def machine_probe(torch, reps: int = 200) -> dict:
     """How fast the machine is right now, for reading the ratio: the median GFLOP/s of a float32
     (3136, 384) x (384, 128) product (the shape of one of the step's convolutions as a matmul over its three
     taps) in JAX and in torch, and the GB/s of copying 64 MiB in numpy. The machines here are shared, and the
-    ratio moves with their state (benchmarks/NOTES.md), so every run records it next to the ratio."""
+    ratio moves with their state (1.2x to 1.8x for one build of the step), so every run records it next to the ratio."""
     import jax
     import jax.numpy as jnp
     import numpy as np

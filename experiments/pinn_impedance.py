@@ -17,7 +17,7 @@ configurations at once.
     python experiments/pinn_impedance.py [--quick] [--subjects N] [--test-subjects M] [--jobs N] [--out DIR]
     python experiments/pinn_impedance.py --report --out DIR   # the tables of DIR/results (e.g. copied from a GPU)
 
-The thesis's own regime (one subject, OLS targets; benchmarks/NOTES.md has three seeds of it):
+The thesis's own regime (one subject, OLS targets; benchmarks/BENCHMARKS.md has three seeds of it):
 
     python experiments/pinn_impedance.py --subjects 1 --test-subjects 1 --targets ols --no-ablation \
         --configs pinn-all-ols pinn0-all-ols --jobs 2
@@ -60,7 +60,7 @@ PAPER_TABLE3 = {
 # key -> (label, kind, lambda, physics form of eq. 8, the estimates eq. 8 trains). The thesis has neither of the
 # last two rows: "pinnrow" reconstructs the force from the 3-D motion with predicted off-axis entries
 # (jaxskill.pinn.models.reconstructed_force); "pinnmk" lets eq. 8 train M and K only (its optimum for D lies
-# furthest from the true damping, benchmarks/NOTES.md)
+# furthest from the true damping, benchmarks/BENCHMARKS.md)
 MODELS = {"mlp": ("TCN-MLP", "mlp", 0.0, "axis", ALL), "pinn0": ("TCN-PINN (lambda = 0)", "pinn", 0.0, "axis", ALL),
           "pinn": ("TCN-PINN (lambda > 0)", "pinn", 0.4, "axis", ALL),
           "pinnrow": ("TCN-PINN (lambda > 0, row eq. 8)", "pinn", 0.4, "row", ALL),

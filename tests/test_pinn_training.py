@@ -254,7 +254,7 @@ def test_train_pinn_command_writes_a_resumable_estimator(windows, tmp_path, caps
 def test_row_form_physics_is_consistent_with_the_true_impedance(windows):
     """With the subject's true 3x3 rows the row form of eq. 8 explains the measured force far better than the
     axis form explains it with the true diagonal: the axis form misses the off-axis motion's force, which is
-    why it biases the estimate (benchmarks/NOTES.md)."""
+    why it biases the estimate (benchmarks/BENCHMARKS.md, Accuracy runs)."""
     ws = windows.select(~windows.dynamic & windows.qc)
     subjects = human.sample_population(jax.random.PRNGKey(0), 2, n_channels=7)
     q = jnp.asarray(human.POSES_SRIVASTAVA2025[0])

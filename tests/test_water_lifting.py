@@ -261,7 +261,7 @@ def _collapsed_scores(d, ar_order=1, n_features=12, difference_basis=True):
 def test_true_labels_have_the_best_collapsed_score(seed_demos):
     # what the BP-AR-HMM maximizes: the generator's primitives are separate linear systems, so under the
     # seed's VAR(1) the truth (3 features, reach = approach) beats splitting, merging and per-demo
-    # features, and a feature for the steps around the switches (see benchmarks/NOTES.md)
+    # features, and a feature for the steps around the switches (see benchmarks/BENCHMARKS.md, water lifting)
     # segment's internals mix bool masks into float sums and broadcast ranks (as the sampler runs them)
     with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
         scores = _float64(lambda: _collapsed_scores(seed_demos))
@@ -275,7 +275,7 @@ def test_var2_scores_are_accurate_in_float32(seed_demos):
     # at VAR(2) the lags of these smooth demonstrations are nearly collinear (cond(K0) ~ 8e6); the sampler's
     # difference basis keeps every float32 score within 2.4 nats of float64 (the labelings differ by hundreds),
     # where the lags themselves were 2-29 nats off, NaN for one labeling, and gave the sampler's first sweeps
-    # NaN scores and stuck chains (benchmarks/NOTES.md)
+    # NaN scores and stuck chains (benchmarks/BENCHMARKS.md, platform facts)
     with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
         exact = _float64(lambda: _collapsed_scores(seed_demos, ar_order=2))
         lags = _float64(lambda: _collapsed_scores(seed_demos, ar_order=2, difference_basis=False))
