@@ -80,12 +80,12 @@ def main(argv=None):
     demos, labels = make_demos(args.demos, args.length)
     # stationary attractor data: the zero prior mean of the dynamics (the default random-walk mean suits
     # smooth motion data; the timing does not depend on it)
-    kw = dict(fs=20.0, n_features=args.features, n_chains=args.chains, n_sweeps=args.sweeps, smooth=None,
-              random_walk=False)
+    config = seg.SegmentConfig(n_features=args.features, n_chains=args.chains, n_sweeps=args.sweeps, smooth=None,
+                               random_walk=False)
 
     def call(seed):
         t0 = time.perf_counter()
-        res = seg.segment(jax.random.PRNGKey(seed), demos, **kw)
+        res = seg.segment(jax.random.PRNGKey(seed), demos, config, fs=20.0)
         jax.block_until_ready(res.log_score)
         return time.perf_counter() - t0, res
 

@@ -68,9 +68,10 @@ def run_segmentation(args, demos):
     from jaxskill import segment
 
     t0 = time.perf_counter()
-    res = segment.segment(jax.random.PRNGKey(args.seed + 1), demos.observations(), lengths=demos.lengths,
-                          fs=demos.fs, n_chains=args.chains, n_sweeps=args.sweeps, ar_order=args.ar_order,
-                          chain_batch=args.chain_batch, progress=True)
+    config = segment.SegmentConfig(n_chains=args.chains, n_sweeps=args.sweeps, ar_order=args.ar_order,
+                                   chain_batch=args.chain_batch)
+    res = segment.segment(jax.random.PRNGKey(args.seed + 1), demos.observations(), config, lengths=demos.lengths,
+                          fs=demos.fs, progress=True)
     seconds = time.perf_counter() - t0
     lengths = np.asarray(demos.lengths)
     true, found = np.asarray(demos.labels), np.asarray(res.labels)

@@ -1,6 +1,7 @@
 """BP-AR-HMM segmentation: HMM kernels against brute-force enumeration, the MNIW conjugate update against
 numpy/scipy, the sampler on switching VAR(1) data, padding invariance and bad input."""
 
+import dataclasses
 import itertools
 
 import jax
@@ -11,6 +12,7 @@ from scipy.special import logsumexp
 from scipy.stats import invwishart, matrix_normal
 
 from jaxskill import segment as S
+from jaxskill.segment import mniw, model, preprocessing, stream
 
 
 def _small_hmm(k=3, t=5, seed=0, inactive=None):
@@ -116,11 +118,11 @@ def test_sampler_likelihood_and_statistics_ignore_padding(x64):
     z = rng.integers(0, nf, size=t + 15)
     out = []
     for p in (pre, pre_p):
-        dat = S._prepare(p, prior, 1, True)
-        lb = S._emissions(a, sig, dat)[0]
+        dat = model._prepare(p, prior, 1, True)
+        lb = model._emissions(a, sig, dat)[0]
         n = dat.valid.shape[1]
-        post = S._posteriors(prior, dat, jnp.asarray(z[None, :n]), nf)
-        out.append((S._marginal(eta, f, lb, dat.valid[0]), S._neighbours(eta, f, lb, dat.valid[0]), post))
+        post = model._posteriors(prior, dat, jnp.asarray(z[None, :n]), nf)
+        out.append((model._marginal(eta, f, lb, dat.valid[0]), model._neighbours(eta, f, lb, dat.valid[0]), post))
     np.testing.assert_allclose(out[1][0], out[0][0], rtol=1e-12)
     np.testing.assert_allclose(out[1][1], out[0][1], rtol=1e-12)
     for u, v in zip(out[1][2], out[0][2]):
@@ -165,13 +167,13 @@ def _collapsed_score(pre, z, r, basis, nf=4):
     difference basis or not, and the posterior-mean dynamics mapped back to the lags."""
     prior = S.mniw_prior(pre.data, pre.mask, ar_order=r, scaled=True, random_walk=True)
     if basis:
-        prior, dat, t = S._prepare_in_difference_basis(pre, prior, r, True)
+        prior, dat, t = model._prepare_in_difference_basis(pre, prior, r, True)
     else:
-        dat = S._prepare(pre, prior, r, True)
+        dat = model._prepare(pre, prior, r, True)
     zj = jnp.asarray(z[:, : dat.valid.shape[1]])
     f = jnp.asarray(np.stack([np.isin(np.arange(nf), zi) for zi in np.asarray(zj)]))
-    post = S._posteriors(prior, dat, zj, nf)
-    score = S._score(S._Config(nf, 1.0, 1.0, 50.0, 20, 3, 64, True), prior, post, f, zj, dat.valid)
+    post = model._posteriors(prior, dat, zj, nf)
+    score = model._score(model._SweepConfig(nf, 1.0, 1.0, 50.0, 20, 3, 64, True), prior, post, f, zj, dat.valid)
     a = np.asarray(post.M)
     return float(score), (a @ t if basis else a)
 
@@ -186,16 +188,16 @@ def test_difference_basis_leaves_the_model_unchanged(x64, r):
     pre = S.Preprocessed(data, np.ones((2, t), bool), np.array([t, t]), 20.0, np.zeros(d), np.ones(d), 20.0,
                          np.array([t, t]))
     z = np.repeat(rng.integers(0, 4, size=(2, 6)), 10, axis=1)
-    basis = S._difference_basis(d, r, True)
+    basis = mniw._difference_basis(d, r, True)
     assert basis.shape == (d * r + 1, d * r + 1) and abs(np.linalg.det(basis)) == 1.0
-    lags = S._regressors(data, pre.mask, r, True)[0]
+    lags = preprocessing._regressors(data, pre.mask, r, True)[0]
     np.testing.assert_allclose((lags @ basis.T)[..., d:2 * d], lags[..., :d] - lags[..., d:2 * d])
     (s_lag, a_lag), (s_dif, a_dif) = (_collapsed_score(pre, z, r, b) for b in (False, True))
     np.testing.assert_allclose(s_dif, s_lag, rtol=1e-10)
     np.testing.assert_allclose(a_dif, a_lag, rtol=1e-8, atol=1e-8)
     # the random-walk prior mean y_t = y_{t-1} is the same in both bases
     prior = S.mniw_prior(data, pre.mask, ar_order=r, scaled=True, random_walk=True)
-    np.testing.assert_allclose(S._prior_in_basis(prior, basis).M, prior.M, atol=1e-12)
+    np.testing.assert_allclose(mniw._prior_in_basis(prior, basis).M, prior.M, atol=1e-12)
 
 
 def test_mniw_sample_and_gamma_moments(x64):
@@ -206,7 +208,7 @@ def test_mniw_sample_and_gamma_moments(x64):
     sd_a = np.sqrt(np.diag(np.asarray(prior.S)) / 9.0).max()  # a rough scale of A's spread
     np.testing.assert_allclose(np.mean(a, 0), prior.M, atol=6 * sd_a / np.sqrt(4000))
     for shape in (0.3, 1.0, 5.0):
-        g = S._gamma(S._Stream.from_key(jax.random.PRNGKey(2), 9 * 20000, 8 * 20000, jnp.float64),
+        g = stream._gamma(stream._Stream.from_key(jax.random.PRNGKey(2), 9 * 20000, 8 * 20000, jnp.float64),
                      jnp.full(20000, shape))
         assert float(jnp.min(g)) > 0
         np.testing.assert_allclose([jnp.mean(g), jnp.var(g)], [shape, shape], rtol=0.06)
@@ -236,13 +238,13 @@ def _switching_var(seed=0, seqs=((0, 1, 2), (1, 2, 0), (2, 0, 1, 2), (0, 2, 0)),
     return demos, labels
 
 
-SMALL = dict(fs=20.0, n_features=8, n_chains=4, n_sweeps=150, smooth=None)
+SMALL = S.SegmentConfig(n_features=8, n_chains=4, n_sweeps=150, smooth=None)  # at fs = 20 Hz
 
 
 @pytest.fixture(scope="module")
 def var_result():
     demos, labels = _switching_var()
-    return demos, labels, S.segment(jax.random.PRNGKey(0), demos, **SMALL)
+    return demos, labels, S.segment(jax.random.PRNGKey(0), demos, SMALL, fs=20.0)
 
 
 @pytest.mark.slow  # an MCMC run (kept out of make test's 15-minute budget)
@@ -274,7 +276,7 @@ def test_segment_in_chain_batches(var_result):
     """Chains run two at a time (the XLA:CPU stall workaround) still recover the behaviours, and the
     traces cover every chain."""
     demos, labels, _ = var_result
-    res = S.segment(jax.random.PRNGKey(0), demos, chain_batch=2, **SMALL)
+    res = S.segment(jax.random.PRNGKey(0), demos, dataclasses.replace(SMALL, chain_batch=2), fs=20.0)
     pred = [np.asarray(res.labels[i, : len(lab)]) for i, lab in enumerate(labels)]
     assert S.hamming_error(labels, pred) <= 0.10
     assert res.log_score.shape == (4, 150) and 0 <= res.best_chain < 4
@@ -290,7 +292,7 @@ def test_segment_padded_input_with_junk_equals_list(var_result):
     for i, d in enumerate(demos):
         padded[i, : len(d)] = d
     lengths = np.array([len(d) for d in demos])
-    res_p = S.segment(jax.random.PRNGKey(0), padded, lengths=lengths, **SMALL)
+    res_p = S.segment(jax.random.PRNGKey(0), padded, SMALL, fs=20.0, lengths=lengths)
     np.testing.assert_array_equal(res_p.labels, res.labels)
     np.testing.assert_array_equal(res_p.log_score, res.log_score)
 
@@ -328,13 +330,13 @@ def test_bad_input():
     with pytest.raises(ValueError, match=r"demos\[1\] contains 1 non-finite"):
         S.segment(jax.random.PRNGKey(0), [good[0], bad], fs=100.0)
     with pytest.raises(ValueError, match="chain_batch must be n_chains = 4 with tempering"):
-        S.segment(jax.random.PRNGKey(0), good, fs=100.0, n_chains=4, tempering=0.5, chain_batch=2)
+        S.SegmentConfig(n_chains=4, tempering=0.5, chain_batch=2)
     with pytest.raises(ValueError, match="chain_batch must be a positive integer, got 0"):
-        S.segment(jax.random.PRNGKey(0), good, fs=100.0, chain_batch=0)
+        S.SegmentConfig(chain_batch=0)
     with pytest.raises(ValueError, match="fs must be a positive"):
         S.segment(jax.random.PRNGKey(0), good, fs=-1.0)
     with pytest.raises(ValueError, match="n_features must be a positive integer, got 0"):
-        S.segment(jax.random.PRNGKey(0), good, fs=100.0, n_features=0)
+        S.SegmentConfig(n_features=0)
     with pytest.raises(ValueError, match=r"padded \(N, T, D\) array, got shape \(200, 3\)"):
         S.segment(jax.random.PRNGKey(0), good[0], fs=100.0)
     with pytest.raises(TypeError, match=r"demos\[0\] must be a real numeric array"):
@@ -405,8 +407,8 @@ def test_segment_var2_in_float32():
         d = water.water_lifting_demonstrations(jax.random.key(0), 6, load=water.SEED_LOADS)
     finally:
         jax.config.update("jax_enable_x64", False)
-    res = S.segment(jax.random.PRNGKey(1), d.observations(), lengths=d.lengths, fs=d.fs, n_chains=4, n_sweeps=40,
-                    ar_order=2)
+    res = S.segment(jax.random.PRNGKey(1), d.observations(), S.SegmentConfig(n_chains=4, n_sweeps=40, ar_order=2),
+                    lengths=d.lengths, fs=d.fs)
     assert res.A.shape[-1] == 2 * 8 + 1
     assert np.all(np.isfinite(np.asarray(res.log_score))) and np.all(np.isfinite(np.asarray(res.log_likelihood)))
     lengths = np.asarray(d.lengths)
@@ -420,7 +422,8 @@ def test_var2_chains_run_in_groups_of_five_on_the_cpu():
     """Without ``chain_batch``, VAR(2) chains on the CPU run 5 at a time (the XLA:CPU wedge): the same
     traces as asking for it."""
     demos, _ = _switching_var()
-    kw = dict(SMALL, n_chains=6, n_sweeps=4, ar_order=2)
-    res, res5 = (S.segment(jax.random.PRNGKey(0), demos, chain_batch=b, **kw) for b in (None, 5))
+    cfg = dataclasses.replace(SMALL, n_chains=6, n_sweeps=4, ar_order=2)
+    res, res5 = (S.segment(jax.random.PRNGKey(0), demos, dataclasses.replace(cfg, chain_batch=b), fs=20.0)
+                 for b in (None, 5))
     np.testing.assert_array_equal(res.log_score, res5.log_score)
     assert res.log_score.shape == (6, 4)

@@ -221,15 +221,16 @@ def _collapsed_scores(d, ar_order=1, n_features=12, difference_basis=True):
     import jax.numpy as jnp
 
     from jaxskill import segment as S
+    from jaxskill.segment import model
 
     r = ar_order
     pre = S.preprocess(d.observations(), d.fs, lengths=np.asarray(d.lengths), ar_order=r)
     prior = S.mniw_prior(pre.data, pre.mask, ar_order=r, bias=True, k0=0.1, s0=0.75, random_walk=True, scaled=True)
     if difference_basis:
-        prior, data, _ = S._prepare_in_difference_basis(pre, prior, r, True)
+        prior, data, _ = model._prepare_in_difference_basis(pre, prior, r, True)
     else:
-        data = S._prepare(pre, prior, r, True)
-    cfg = S._Config(n_features, 1.0, 1.0, 50.0, 20, 3, 64, True)
+        data = model._prepare(pre, prior, r, True)
+    cfg = model._SweepConfig(n_features, 1.0, 1.0, 50.0, 20, 3, 64, True)
     valid = np.asarray(data.valid)
     n, t = valid.shape
     # the true phase of every model step (step j predicts the sample at 20 Hz index j + r)
@@ -252,8 +253,8 @@ def _collapsed_scores(d, ar_order=1, n_features=12, difference_basis=True):
         nf = max(n_features, int(z.max()) + 1)
         zj = jnp.asarray(np.where(valid, z, 0), jnp.int32)
         f = jnp.asarray(np.stack([np.isin(np.arange(nf), z[i][valid[i]]) for i in range(n)]))
-        post = S._posteriors(prior, data, zj, nf)
-        return float(S._score(cfg._replace(n_features=nf), prior, post, f, zj, data.valid))
+        post = model._posteriors(prior, data, zj, nf)
+        return float(model._score(cfg._replace(n_features=nf), prior, post, f, zj, data.valid))
 
     return {name: score(z) for name, z in labelings.items()}
 
