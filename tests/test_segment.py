@@ -345,6 +345,110 @@ def test_bad_input():
         S.segment(jax.random.PRNGKey(0), np.zeros((2, 50, 3)), fs=20.0, lengths=np.array([50, 60]))
 
 
+_NAN, _INF = float("nan"), float("inf")
+
+
+@pytest.mark.parametrize("field,value,exc,match", [
+    ("n_features", 0, ValueError, "n_features must be a positive integer, got 0"),
+    ("n_chains", 2.5, ValueError, "n_chains must be a positive integer, got 2.5"),
+    ("n_sweeps", _NAN, ValueError, "n_sweeps must be a positive integer, got nan"),
+    ("n_sweeps", "10", TypeError, r"n_sweeps must be a positive integer, got '10' \(str\)"),
+    ("ar_order", True, TypeError, "ar_order must be a positive integer, got True"),
+    ("chunk", -3, ValueError, "chunk"),
+    ("init_features", None, TypeError, "init_features"),
+    ("chain_batch", 0, ValueError, "chain_batch must be a positive integer, got 0"),
+    ("alpha", _NAN, ValueError, "alpha must be a positive finite number, got nan"),
+    ("gamma", 0.0, ValueError, "gamma must be a positive finite number, got 0.0"),
+    ("k0", _INF, ValueError, "k0 must be a positive finite number, got inf"),
+    ("s0", -1.0, ValueError, "s0"),
+    ("target_fs", None, TypeError, "target_fs"),
+    ("birth_window", _NAN, ValueError, "birth_window"),
+    ("kappa", _NAN, ValueError, "kappa must be a non-negative finite number, got nan"),
+    ("min_duration", -0.5, ValueError, "min_duration"),
+    ("smooth", _NAN, ValueError, "smooth"),
+    ("smooth", "0.1", TypeError, "smooth"),
+    ("nu0", _NAN, ValueError, "nu0"),
+    ("tempering", _NAN, ValueError, r"tempering must be None or a number in \(0, 1\), got nan"),
+    ("tempering", 1.0, ValueError, "tempering"),
+    ("tempering", "0.5", TypeError, "tempering"),
+    ("bias", 1, TypeError, r"bias must be a bool, got 1 \(int\)"),
+    ("random_walk", "yes", TypeError, "random_walk"),
+])
+def test_segment_config_rejects_bad_values(field, value, exc, match):
+    with pytest.raises(exc, match=match):
+        S.SegmentConfig(**{field: value})
+
+
+def test_segment_config_is_frozen_normalized_and_hashable():
+    with pytest.raises(ValueError, match="init_features must be <= n_features = 2, got 3"):
+        S.SegmentConfig(n_features=2)
+    with pytest.raises(ValueError, match="chain_batch must be n_chains = 4 with tempering"):
+        S.SegmentConfig(n_chains=4, tempering=0.5, chain_batch=3)
+    with pytest.raises(TypeError):
+        S.SegmentConfig(12)  # keyword-only
+    cfg = S.SegmentConfig(n_chains=4)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.n_chains = 5
+    with pytest.raises(ValueError, match="n_chains"):  # replace validates too
+        dataclasses.replace(cfg, n_chains=0)
+    # numbers are stored as int / float, so equal settings compare and hash equal
+    same = S.SegmentConfig(n_chains=4.0, alpha=1, kappa=np.float32(50.0), tempering=None, chain_batch=None)
+    assert same == cfg and hash(same) == hash(cfg) and type(same.n_chains) is int and type(same.kappa) is float
+    assert dataclasses.replace(cfg, alpha=2.0) != cfg
+    with pytest.raises(TypeError, match="config must be a SegmentConfig"):
+        S.segment(jax.random.PRNGKey(0), [np.zeros((50, 2))], {"n_chains": 4}, fs=20.0)
+    with pytest.raises(ValueError, match=r"nu0 must exceed D - 1 = 2, got 1.5"):
+        S.segment(jax.random.PRNGKey(0), [np.random.default_rng(0).normal(size=(50, 3))], S.SegmentConfig(nu0=1.5),
+                  fs=20.0)
+
+
+def _reuse_case():
+    demos, _ = _switching_var(seqs=((0, 1), (1, 2)), dur=(12, 15))
+    a = S.SegmentConfig(n_features=3, n_chains=2, n_sweeps=2, init_features=2, min_duration=0.5, smooth=None)
+    b = S.SegmentConfig(n_features=3.0, n_chains=2, n_sweeps=2, init_features=2, min_duration=0.5, smooth=None)
+    assert a == b and hash(a) == hash(b) and a is not b
+    return demos, a, b
+
+
+def test_equal_configs_give_equal_static_sampler_settings():
+    """The jitted sampler's static argument (what its compile cache is keyed on, with the shapes) is equal
+    and hashes equal for equal configs, and differs when an option of the sweep does."""
+    from jaxskill.segment import sampler
+
+    demos, a, b = _reuse_case()
+    pre = S.preprocess(demos, 20.0, smooth=None)
+    sa, sb = sampler._sweep_config(a, pre), sampler._sweep_config(b, pre)
+    assert sa == sb and hash(sa) == hash(sb)
+    assert sampler._sweep_config(dataclasses.replace(a, kappa=10.0), pre) != sa
+    assert sampler._sweep_config(dataclasses.replace(a, n_sweeps=7), pre) == sa  # the schedule is not static
+
+
+@pytest.mark.slow  # compiles the sampler once (~30 s), though its MCMC run is tiny
+def test_equal_configs_reuse_the_compiled_sampler(monkeypatch):
+    """A second call with the same shapes and an equal (not identical) config traces nothing again."""
+    from jaxskill.segment import sampler
+
+    traces = {"init": 0, "sweep": 0}
+
+    def counting(name, fn):
+        def wrapped(*args, **kwargs):
+            traces[name] += 1
+            return fn(*args, **kwargs)
+
+        return wrapped
+
+    monkeypatch.setattr(sampler, "_init_body", counting("init", sampler._init_body))
+    monkeypatch.setattr(sampler, "_sweep_body", counting("sweep", sampler._sweep_body))
+    demos, a, b = _reuse_case()
+    first = S.segment(jax.random.PRNGKey(0), demos, a, fs=20.0)
+    after_first = dict(traces)
+    assert after_first["init"] > 0 and after_first["sweep"] > 0
+    second = S.segment(jax.random.PRNGKey(0), demos, b, fs=20.0)
+    assert traces == after_first
+    np.testing.assert_array_equal(second.labels, first.labels)
+    np.testing.assert_array_equal(second.log_score, first.log_score)
+
+
 def _water_lifting(seed=0, n_demos=6, fs=100.0):
     """The adaptive-skills paper's task, synthetic: 7 joint angles and a stiffness, five phases (reach, pick up, reach,
     carry over, place) of which the first and third are the same primitive (the same joint displacement
