@@ -1,6 +1,7 @@
 """BP-AR-HMM segmentation: HMM kernels against brute-force enumeration, the MNIW conjugate update against
 numpy/scipy, the sampler on switching VAR(1) data, padding invariance and bad input."""
 
+import dataclasses
 import itertools
 
 import jax
@@ -11,6 +12,7 @@ from scipy.special import logsumexp
 from scipy.stats import invwishart, matrix_normal
 
 from jaxskill import segment as S
+from jaxskill.segment import mniw, model, preprocessing, stream
 
 
 def _small_hmm(k=3, t=5, seed=0, inactive=None):
@@ -116,11 +118,11 @@ def test_sampler_likelihood_and_statistics_ignore_padding(x64):
     z = rng.integers(0, nf, size=t + 15)
     out = []
     for p in (pre, pre_p):
-        dat = S._prepare(p, prior, 1, True)
-        lb = S._emissions(a, sig, dat)[0]
+        dat = model._prepare(p, prior, 1, True)
+        lb = model._emissions(a, sig, dat)[0]
         n = dat.valid.shape[1]
-        post = S._posteriors(prior, dat, jnp.asarray(z[None, :n]), nf)
-        out.append((S._marginal(eta, f, lb, dat.valid[0]), S._neighbours(eta, f, lb, dat.valid[0]), post))
+        post = model._posteriors(prior, dat, jnp.asarray(z[None, :n]), nf)
+        out.append((model._marginal(eta, f, lb, dat.valid[0]), model._neighbours(eta, f, lb, dat.valid[0]), post))
     np.testing.assert_allclose(out[1][0], out[0][0], rtol=1e-12)
     np.testing.assert_allclose(out[1][1], out[0][1], rtol=1e-12)
     for u, v in zip(out[1][2], out[0][2]):
@@ -165,13 +167,13 @@ def _collapsed_score(pre, z, r, basis, nf=4):
     difference basis or not, and the posterior-mean dynamics mapped back to the lags."""
     prior = S.mniw_prior(pre.data, pre.mask, ar_order=r, scaled=True, random_walk=True)
     if basis:
-        prior, dat, t = S._prepare_in_difference_basis(pre, prior, r, True)
+        prior, dat, t = model._prepare_in_difference_basis(pre, prior, r, True)
     else:
-        dat = S._prepare(pre, prior, r, True)
+        dat = model._prepare(pre, prior, r, True)
     zj = jnp.asarray(z[:, : dat.valid.shape[1]])
     f = jnp.asarray(np.stack([np.isin(np.arange(nf), zi) for zi in np.asarray(zj)]))
-    post = S._posteriors(prior, dat, zj, nf)
-    score = S._score(S._Config(nf, 1.0, 1.0, 50.0, 20, 3, 64, True), prior, post, f, zj, dat.valid)
+    post = model._posteriors(prior, dat, zj, nf)
+    score = model._score(model._SweepConfig(nf, 1.0, 1.0, 50.0, 20, 3, 64, True), prior, post, f, zj, dat.valid)
     a = np.asarray(post.M)
     return float(score), (a @ t if basis else a)
 
@@ -186,16 +188,16 @@ def test_difference_basis_leaves_the_model_unchanged(x64, r):
     pre = S.Preprocessed(data, np.ones((2, t), bool), np.array([t, t]), 20.0, np.zeros(d), np.ones(d), 20.0,
                          np.array([t, t]))
     z = np.repeat(rng.integers(0, 4, size=(2, 6)), 10, axis=1)
-    basis = S._difference_basis(d, r, True)
+    basis = mniw._difference_basis(d, r, True)
     assert basis.shape == (d * r + 1, d * r + 1) and abs(np.linalg.det(basis)) == 1.0
-    lags = S._regressors(data, pre.mask, r, True)[0]
+    lags = preprocessing._regressors(data, pre.mask, r, True)[0]
     np.testing.assert_allclose((lags @ basis.T)[..., d:2 * d], lags[..., :d] - lags[..., d:2 * d])
     (s_lag, a_lag), (s_dif, a_dif) = (_collapsed_score(pre, z, r, b) for b in (False, True))
     np.testing.assert_allclose(s_dif, s_lag, rtol=1e-10)
     np.testing.assert_allclose(a_dif, a_lag, rtol=1e-8, atol=1e-8)
     # the random-walk prior mean y_t = y_{t-1} is the same in both bases
     prior = S.mniw_prior(data, pre.mask, ar_order=r, scaled=True, random_walk=True)
-    np.testing.assert_allclose(S._prior_in_basis(prior, basis).M, prior.M, atol=1e-12)
+    np.testing.assert_allclose(mniw._prior_in_basis(prior, basis).M, prior.M, atol=1e-12)
 
 
 def test_mniw_sample_and_gamma_moments(x64):
@@ -206,7 +208,7 @@ def test_mniw_sample_and_gamma_moments(x64):
     sd_a = np.sqrt(np.diag(np.asarray(prior.S)) / 9.0).max()  # a rough scale of A's spread
     np.testing.assert_allclose(np.mean(a, 0), prior.M, atol=6 * sd_a / np.sqrt(4000))
     for shape in (0.3, 1.0, 5.0):
-        g = S._gamma(S._Stream.from_key(jax.random.PRNGKey(2), 9 * 20000, 8 * 20000, jnp.float64),
+        g = stream._gamma(stream._Stream.from_key(jax.random.PRNGKey(2), 9 * 20000, 8 * 20000, jnp.float64),
                      jnp.full(20000, shape))
         assert float(jnp.min(g)) > 0
         np.testing.assert_allclose([jnp.mean(g), jnp.var(g)], [shape, shape], rtol=0.06)
@@ -236,13 +238,13 @@ def _switching_var(seed=0, seqs=((0, 1, 2), (1, 2, 0), (2, 0, 1, 2), (0, 2, 0)),
     return demos, labels
 
 
-SMALL = dict(fs=20.0, n_features=8, n_chains=4, n_sweeps=150, smooth=None)
+SMALL = S.SegmentConfig(n_features=8, n_chains=4, n_sweeps=150, smooth=None)  # at fs = 20 Hz
 
 
 @pytest.fixture(scope="module")
 def var_result():
     demos, labels = _switching_var()
-    return demos, labels, S.segment(jax.random.PRNGKey(0), demos, **SMALL)
+    return demos, labels, S.segment(jax.random.PRNGKey(0), demos, SMALL, fs=20.0)
 
 
 @pytest.mark.slow  # an MCMC run (kept out of make test's 15-minute budget)
@@ -274,7 +276,7 @@ def test_segment_in_chain_batches(var_result):
     """Chains run two at a time (the XLA:CPU stall workaround) still recover the behaviours, and the
     traces cover every chain."""
     demos, labels, _ = var_result
-    res = S.segment(jax.random.PRNGKey(0), demos, chain_batch=2, **SMALL)
+    res = S.segment(jax.random.PRNGKey(0), demos, dataclasses.replace(SMALL, chain_batch=2), fs=20.0)
     pred = [np.asarray(res.labels[i, : len(lab)]) for i, lab in enumerate(labels)]
     assert S.hamming_error(labels, pred) <= 0.10
     assert res.log_score.shape == (4, 150) and 0 <= res.best_chain < 4
@@ -290,7 +292,7 @@ def test_segment_padded_input_with_junk_equals_list(var_result):
     for i, d in enumerate(demos):
         padded[i, : len(d)] = d
     lengths = np.array([len(d) for d in demos])
-    res_p = S.segment(jax.random.PRNGKey(0), padded, lengths=lengths, **SMALL)
+    res_p = S.segment(jax.random.PRNGKey(0), padded, SMALL, fs=20.0, lengths=lengths)
     np.testing.assert_array_equal(res_p.labels, res.labels)
     np.testing.assert_array_equal(res_p.log_score, res.log_score)
 
@@ -328,19 +330,123 @@ def test_bad_input():
     with pytest.raises(ValueError, match=r"demos\[1\] contains 1 non-finite"):
         S.segment(jax.random.PRNGKey(0), [good[0], bad], fs=100.0)
     with pytest.raises(ValueError, match="chain_batch must be n_chains = 4 with tempering"):
-        S.segment(jax.random.PRNGKey(0), good, fs=100.0, n_chains=4, tempering=0.5, chain_batch=2)
+        S.SegmentConfig(n_chains=4, tempering=0.5, chain_batch=2)
     with pytest.raises(ValueError, match="chain_batch must be a positive integer, got 0"):
-        S.segment(jax.random.PRNGKey(0), good, fs=100.0, chain_batch=0)
+        S.SegmentConfig(chain_batch=0)
     with pytest.raises(ValueError, match="fs must be a positive"):
         S.segment(jax.random.PRNGKey(0), good, fs=-1.0)
     with pytest.raises(ValueError, match="n_features must be a positive integer, got 0"):
-        S.segment(jax.random.PRNGKey(0), good, fs=100.0, n_features=0)
+        S.SegmentConfig(n_features=0)
     with pytest.raises(ValueError, match=r"padded \(N, T, D\) array, got shape \(200, 3\)"):
         S.segment(jax.random.PRNGKey(0), good[0], fs=100.0)
     with pytest.raises(TypeError, match=r"demos\[0\] must be a real numeric array"):
         S.segment(jax.random.PRNGKey(0), [good[0].astype(complex), good[1]], fs=100.0)
     with pytest.raises(ValueError, match="lengths must lie in"):
         S.segment(jax.random.PRNGKey(0), np.zeros((2, 50, 3)), fs=20.0, lengths=np.array([50, 60]))
+
+
+_NAN, _INF = float("nan"), float("inf")
+
+
+@pytest.mark.parametrize("field,value,exc,match", [
+    ("n_features", 0, ValueError, "n_features must be a positive integer, got 0"),
+    ("n_chains", 2.5, ValueError, "n_chains must be a positive integer, got 2.5"),
+    ("n_sweeps", _NAN, ValueError, "n_sweeps must be a positive integer, got nan"),
+    ("n_sweeps", "10", TypeError, r"n_sweeps must be a positive integer, got '10' \(str\)"),
+    ("ar_order", True, TypeError, "ar_order must be a positive integer, got True"),
+    ("chunk", -3, ValueError, "chunk"),
+    ("init_features", None, TypeError, "init_features"),
+    ("chain_batch", 0, ValueError, "chain_batch must be a positive integer, got 0"),
+    ("alpha", _NAN, ValueError, "alpha must be a positive finite number, got nan"),
+    ("gamma", 0.0, ValueError, "gamma must be a positive finite number, got 0.0"),
+    ("k0", _INF, ValueError, "k0 must be a positive finite number, got inf"),
+    ("s0", -1.0, ValueError, "s0"),
+    ("target_fs", None, TypeError, "target_fs"),
+    ("birth_window", _NAN, ValueError, "birth_window"),
+    ("kappa", _NAN, ValueError, "kappa must be a non-negative finite number, got nan"),
+    ("min_duration", -0.5, ValueError, "min_duration"),
+    ("smooth", _NAN, ValueError, "smooth"),
+    ("smooth", "0.1", TypeError, "smooth"),
+    ("nu0", _NAN, ValueError, "nu0"),
+    ("tempering", _NAN, ValueError, r"tempering must be None or a number in \(0, 1\), got nan"),
+    ("tempering", 1.0, ValueError, "tempering"),
+    ("tempering", "0.5", TypeError, "tempering"),
+    ("bias", 1, TypeError, r"bias must be a bool, got 1 \(int\)"),
+    ("random_walk", "yes", TypeError, "random_walk"),
+])
+def test_segment_config_rejects_bad_values(field, value, exc, match):
+    with pytest.raises(exc, match=match):
+        S.SegmentConfig(**{field: value})
+
+
+def test_segment_config_is_frozen_normalized_and_hashable():
+    with pytest.raises(ValueError, match="init_features must be <= n_features = 2, got 3"):
+        S.SegmentConfig(n_features=2)
+    with pytest.raises(ValueError, match="chain_batch must be n_chains = 4 with tempering"):
+        S.SegmentConfig(n_chains=4, tempering=0.5, chain_batch=3)
+    with pytest.raises(TypeError):
+        S.SegmentConfig(12)  # keyword-only
+    cfg = S.SegmentConfig(n_chains=4)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.n_chains = 5
+    with pytest.raises(ValueError, match="n_chains"):  # replace validates too
+        dataclasses.replace(cfg, n_chains=0)
+    # numbers are stored as int / float, so equal settings compare and hash equal
+    same = S.SegmentConfig(n_chains=4.0, alpha=1, kappa=np.float32(50.0), tempering=None, chain_batch=None)
+    assert same == cfg and hash(same) == hash(cfg) and type(same.n_chains) is int and type(same.kappa) is float
+    assert dataclasses.replace(cfg, alpha=2.0) != cfg
+    with pytest.raises(TypeError, match="config must be a SegmentConfig"):
+        S.segment(jax.random.PRNGKey(0), [np.zeros((50, 2))], {"n_chains": 4}, fs=20.0)
+    with pytest.raises(ValueError, match=r"nu0 must exceed D - 1 = 2, got 1.5"):
+        S.segment(jax.random.PRNGKey(0), [np.random.default_rng(0).normal(size=(50, 3))], S.SegmentConfig(nu0=1.5),
+                  fs=20.0)
+
+
+def _reuse_case():
+    demos, _ = _switching_var(seqs=((0, 1), (1, 2)), dur=(12, 15))
+    a = S.SegmentConfig(n_features=3, n_chains=2, n_sweeps=2, init_features=2, min_duration=0.5, smooth=None)
+    b = S.SegmentConfig(n_features=3.0, n_chains=2, n_sweeps=2, init_features=2, min_duration=0.5, smooth=None)
+    assert a == b and hash(a) == hash(b) and a is not b
+    return demos, a, b
+
+
+def test_equal_configs_give_equal_static_sampler_settings():
+    """The jitted sampler's static argument (what its compile cache is keyed on, with the shapes) is equal
+    and hashes equal for equal configs, and differs when an option of the sweep does."""
+    from jaxskill.segment import sampler
+
+    demos, a, b = _reuse_case()
+    pre = S.preprocess(demos, 20.0, smooth=None)
+    sa, sb = sampler._sweep_config(a, pre), sampler._sweep_config(b, pre)
+    assert sa == sb and hash(sa) == hash(sb)
+    assert sampler._sweep_config(dataclasses.replace(a, kappa=10.0), pre) != sa
+    assert sampler._sweep_config(dataclasses.replace(a, n_sweeps=7), pre) == sa  # the schedule is not static
+
+
+@pytest.mark.slow  # compiles the sampler once (~30 s), though its MCMC run is tiny
+def test_equal_configs_reuse_the_compiled_sampler(monkeypatch):
+    """A second call with the same shapes and an equal (not identical) config traces nothing again."""
+    from jaxskill.segment import sampler
+
+    traces = {"init": 0, "sweep": 0}
+
+    def counting(name, fn):
+        def wrapped(*args, **kwargs):
+            traces[name] += 1
+            return fn(*args, **kwargs)
+
+        return wrapped
+
+    monkeypatch.setattr(sampler, "_init_body", counting("init", sampler._init_body))
+    monkeypatch.setattr(sampler, "_sweep_body", counting("sweep", sampler._sweep_body))
+    demos, a, b = _reuse_case()
+    first = S.segment(jax.random.PRNGKey(0), demos, a, fs=20.0)
+    after_first = dict(traces)
+    assert after_first["init"] > 0 and after_first["sweep"] > 0
+    second = S.segment(jax.random.PRNGKey(0), demos, b, fs=20.0)
+    assert traces == after_first
+    np.testing.assert_array_equal(second.labels, first.labels)
+    np.testing.assert_array_equal(second.log_score, first.log_score)
 
 
 def _water_lifting(seed=0, n_demos=6, fs=100.0):
@@ -405,8 +511,8 @@ def test_segment_var2_in_float32():
         d = water.water_lifting_demonstrations(jax.random.key(0), 6, load=water.SEED_LOADS)
     finally:
         jax.config.update("jax_enable_x64", False)
-    res = S.segment(jax.random.PRNGKey(1), d.observations(), lengths=d.lengths, fs=d.fs, n_chains=4, n_sweeps=40,
-                    ar_order=2)
+    res = S.segment(jax.random.PRNGKey(1), d.observations(), S.SegmentConfig(n_chains=4, n_sweeps=40, ar_order=2),
+                    lengths=d.lengths, fs=d.fs)
     assert res.A.shape[-1] == 2 * 8 + 1
     assert np.all(np.isfinite(np.asarray(res.log_score))) and np.all(np.isfinite(np.asarray(res.log_likelihood)))
     lengths = np.asarray(d.lengths)
@@ -420,7 +526,8 @@ def test_var2_chains_run_in_groups_of_five_on_the_cpu():
     """Without ``chain_batch``, VAR(2) chains on the CPU run 5 at a time (the XLA:CPU wedge): the same
     traces as asking for it."""
     demos, _ = _switching_var()
-    kw = dict(SMALL, n_chains=6, n_sweeps=4, ar_order=2)
-    res, res5 = (S.segment(jax.random.PRNGKey(0), demos, chain_batch=b, **kw) for b in (None, 5))
+    cfg = dataclasses.replace(SMALL, n_chains=6, n_sweeps=4, ar_order=2)
+    res, res5 = (S.segment(jax.random.PRNGKey(0), demos, dataclasses.replace(cfg, chain_batch=b), fs=20.0)
+                 for b in (None, 5))
     np.testing.assert_array_equal(res.log_score, res5.log_score)
     assert res.log_score.shape == (6, 4)
