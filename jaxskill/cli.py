@@ -42,7 +42,7 @@ def _simulate(args) -> int:
         sched = perturb.force_pulse_schedule(k_sched, args.duration, args.fs)
     bag_rates = None
     if args.bag:
-        from jaxskill.io_export import DEVICE_RATES
+        from jaxskill.io import DEVICE_RATES
 
         bag_rates = {**DEVICE_RATES, **{k: float(v) for k, v in _kv_list(args.bag_rates or "", "bag-rates").items()}}
         bag_offsets = {k: float(v) for k, v in _kv_list(args.bag_offsets or "", "bag-offsets").items()}
@@ -51,7 +51,7 @@ def _simulate(args) -> int:
                                             args.cocontraction, sched, emg_fs=emg_fs)
     out = Path(args.out)
     if args.bag:
-        from jaxskill.io_export import to_rosbag
+        from jaxskill.io import to_rosbag
 
         to_rosbag(rec, args.bag, rates=bag_rates, offsets=bag_offsets, overwrite=True)
         print(f"wrote ROS 2 bag {args.bag}: " + ", ".join(f"{k} {v:g} Hz" for k, v in bag_rates.items())
@@ -123,8 +123,8 @@ def _is_bag(path: Path) -> bool:
 
 
 def _default_bag_topics(path) -> dict:
-    from jaxskill.io_export import DEFAULT_TOPICS
-    from jaxskill.io_import import _MSGTYPES, bag_topics
+    from jaxskill.io import DEFAULT_TOPICS, bag_topics
+    from jaxskill.io.ros import _MSGTYPES
 
     found = bag_topics(path)
     topics = {r: t for r, t in DEFAULT_TOPICS.items() if t in found and found[t][0] in _MSGTYPES[r]}
@@ -147,7 +147,7 @@ def _default_bag_topics(path) -> dict:
 
 def _load_source(args, path):
     """``(recording, report or None)`` from any supported RECORDING (see _IMPORT_HELP)."""
-    from jaxskill import io, io_import
+    from jaxskill import io
 
     path = Path(path)
     if not path.exists():
@@ -169,7 +169,7 @@ def _load_source(args, path):
         bad = {k: v for k, v in topics.items() if not isinstance(v, str)}
         if bad:
             raise ValueError(f"--map: a bag role takes one topic, got {bad}.")
-        rec, rep = io_import.from_rosbag(bag, topics, **common)
+        rec, rep = io.from_rosbag(bag, topics, **common)
     elif suffix == ".c3d":
         m = dict(mapping or {})
         as_list = lambda v: [v] if isinstance(v, str) else list(v)  # noqa: E731
@@ -177,10 +177,10 @@ def _load_source(args, path):
         if unknown:
             raise ValueError(f"--map: unknown C3D role(s) {unknown}; expected position (a marker), force (3 analog "
                              f"channels), emg (analog channels).")
-        rec, rep = io_import.from_c3d(path, marker=m.get("position"), force=as_list(m.get("force", ["Fx", "Fy", "Fz"])),
+        rec, rep = io.from_c3d(path, marker=m.get("position"), force=as_list(m.get("force", ["Fx", "Fy", "Fz"])),
                                       emg=as_list(m["emg"]) if "emg" in m else None, **common)
     elif suffix == ".csv" and mapping is not None:
-        rec, rep = io_import.from_csv(path, mapping, units=units, **common)
+        rec, rep = io.from_csv(path, mapping, units=units, **common)
     elif suffix in (".npz", ".csv"):
         if mapping or offsets or units:
             raise ValueError(f"{path}: --map/--offsets/--units apply to imported sources (bag, .c3d, CSV export); "
@@ -192,8 +192,8 @@ def _load_source(args, path):
     if getattr(args, "events", None):
         if rep is None:
             raise ValueError(f"--events: {path} is a jaxskill recording with its own events.")
-        t, a, s = io_import.read_events(args.events)
-        rec = io_import.with_events(rec, rep, t, a, s, source=args.events, protocol=protocol or None)
+        t, a, s = io.read_events(args.events)
+        rec = io.with_events(rec, rep, t, a, s, source=args.events, protocol=protocol or None)
     if rep is not None:
         print(rep.summary())
     return rec, rep
@@ -671,7 +671,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--bag", default=None, metavar="DIR",
                    help="also write the trial as a ROS 2 bag directory, each device at its own rate "
-                        "(jaxskill.io_export.to_rosbag; read it back with `jaxskill identify DIR`)")
+                        "(jaxskill.io.to_rosbag; read it back with `jaxskill identify DIR`)")
     s.add_argument("--bag-rates", default=None, metavar="ROLE=HZ,...",
                    help="device rates (default force=1000,position=240,joint_angles=200,emg=2000,command=200)")
     s.add_argument("--bag-offsets", default=None, metavar="ROLE=S,...",

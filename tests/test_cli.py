@@ -120,7 +120,7 @@ def _fails(argv, capsys, *patterns):
 
 
 def test_cli_malformed_inputs_fail_cleanly(tmp_path, capsys):
-    from jaxskill.io_export import to_rosbag
+    from jaxskill.io import to_rosbag
 
     bag = to_rosbag(_small_recording(), tmp_path / "small", rates={"force": 1000.0, "position": 240.0})
     out = tmp_path / "out"
@@ -214,7 +214,7 @@ def test_cli_small_bag_identify_and_fit_dmp(tmp_path, capsys):
     """A known mass-spring-damper hand written as a bag (F/T 1 kHz, pose 240 Hz, events topic):
     `identify` recovers its K from the bag, writes both tables, the plots and the import report;
     `fit-dmp` reads the same bag."""
-    from jaxskill.io_export import to_rosbag
+    from jaxskill.io import to_rosbag
 
     rec = _mass_spring_recording()
     bag = to_rosbag(rec, tmp_path / "hand", rates={"force": 1000.0, "position": 240.0}, latency=0.002)

@@ -1,4 +1,4 @@
-"""jaxskill.io_import: ROS 1/2 bags, C3D and CSV exports onto one clock, with the irregularities reported."""
+"""jaxskill.io importers: ROS 1/2 bags, C3D and CSV exports onto one clock, with the irregularities reported."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jaxskill import io
-from jaxskill.io_import import from_c3d, from_csv, from_rosbag
+from jaxskill.io import from_c3d, from_csv, from_rosbag
 
 T0 = 1_700_000_000.0  # bag epoch (s)
 NS = 1_000_000_000
@@ -396,7 +396,7 @@ def test_csv_unknown_column_names_file_stream_and_columns(tmp_path):
 def test_truncated_bags(tmp_path, storage):
     import jax.numpy as jnp
 
-    from jaxskill.io_export import to_rosbag
+    from jaxskill.io import to_rosbag
 
     t = np.arange(2000) / 1000.0
     rec = io.Recording(time=jnp.asarray(t), position=jnp.asarray(f_pos(t)), force=jnp.asarray(f_force(t)), fs=1000.0)
@@ -438,7 +438,7 @@ def test_offsets_correct_a_known_device_clock(bag2):
 
 
 def test_events_file_and_with_events(tmp_path, bag2):
-    from jaxskill.io_import import read_events, with_events
+    from jaxskill.io import read_events, with_events
 
     rec, rep = from_rosbag(bag2, {"force": "/ft", "position": "/pose"}, clock="position")
     ev = tmp_path / "events.csv"
@@ -489,7 +489,7 @@ def _experiment(protocol, duration, fs, seed=0):
 
 def _bag_vs_memory(rec, tmp, protocol, discard):
     from jaxskill import identify
-    from jaxskill.io_export import DEFAULT_TOPICS, to_rosbag
+    from jaxskill.io import DEFAULT_TOPICS, to_rosbag
 
     path = to_rosbag(rec, tmp / "experiment", rates=RATES, offsets={"emg": 0.050})
     back, rep = from_rosbag(path, DEFAULT_TOPICS, offsets={"/emg": 0.050}, protocol=protocol)

@@ -2,18 +2,35 @@
 
 Modules: :mod:`~jaxskill.io.recording` (``Recording``, ``validate``, ``UNITS``),
 :mod:`~jaxskill.io.atomic` (``atomic_write``), :mod:`~jaxskill.io.npz` and :mod:`~jaxskill.io.csv_native`
-(the native formats), :mod:`~jaxskill.io.loader` (``load`` by format).
+(the native formats), :mod:`~jaxskill.io.loader` (``load`` by format), :mod:`~jaxskill.io.ros`
+(``from_rosbag``, ``bag_topics``), :mod:`~jaxskill.io.c3d` (``from_c3d``), :mod:`~jaxskill.io.csv_import`
+(``from_csv``: CSV exports through a column map), :mod:`~jaxskill.io.events` (``read_events``,
+``with_events``), :mod:`~jaxskill.io.clock` (several streams onto one clock),
+:mod:`~jaxskill.io.import_report` (``ImportReport``, ``StreamInfo``), :mod:`~jaxskill.io.export`
+(``to_rosbag``, ``DEVICE_RATES``, ``DEFAULT_TOPICS``).
 """
 
 from .atomic import atomic_write as atomic_write
+from .c3d import from_c3d as from_c3d
+from .csv_import import from_csv as from_csv
 from .csv_native import load_csv as load_csv
 from .csv_native import save_csv as save_csv
+from .events import read_events as read_events
+from .events import with_events as with_events
+from .export import DEFAULT_TOPICS as DEFAULT_TOPICS
+from .export import DEVICE_RATES as DEVICE_RATES
+from .export import to_rosbag as to_rosbag
+from .import_report import ImportReport as ImportReport
+from .import_report import StreamInfo as StreamInfo
 from .loader import load as load
 from .npz import load_npz as load_npz
 from .npz import save_npz as save_npz
 from .recording import UNITS as UNITS
 from .recording import Recording as Recording
 from .recording import validate as validate
+from .ros import bag_topics as bag_topics
+from .ros import from_rosbag as from_rosbag
 
-__all__ = ["Recording", "validate", "save_npz", "load_npz", "save_csv", "load_csv", "load",
-           "atomic_write", "UNITS"]
+__all__ = ["Recording", "validate", "UNITS", "atomic_write", "save_npz", "load_npz", "save_csv", "load_csv",
+           "load", "from_rosbag", "bag_topics", "from_c3d", "from_csv", "read_events", "with_events",
+           "ImportReport", "StreamInfo", "to_rosbag", "DEVICE_RATES", "DEFAULT_TOPICS"]

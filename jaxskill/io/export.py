@@ -1,6 +1,6 @@
 """Write a :class:`jaxskill.io.Recording` out as a ROS 2 bag, each stream at its own device rate.
 
-The inverse of :func:`jaxskill.io_import.from_rosbag`, for tests, demonstrations and for handing a
+The inverse of :func:`jaxskill.io.from_rosbag`, for tests, demonstrations and for handing a
 synthetic experiment to ROS tools: Srivastava's lab records each device on its own clock (sEMG ~2 kHz,
 motion capture 240 Hz, robot 200 Hz, F/T sensor 1 kHz). :func:`to_rosbag` samples every field of a
 recording (simulate it at a rate that all device rates divide, e.g. 6 kHz, and each stream is an exact
@@ -13,7 +13,7 @@ subsample; otherwise it is interpolated linearly) and writes
   one per onset, whose vector is the signed unit direction.
 
 ``offsets`` gives a device a clock that runs ahead by that many seconds (its stamps are true time plus
-the offset), to exercise :func:`~jaxskill.io_import.from_rosbag`'s ``offsets=`` correction; ``latency``
+the offset), to exercise :func:`~jaxskill.io.from_rosbag`'s ``offsets=`` correction; ``latency``
 delays the bag receive times of the header-stamped messages.
 """
 
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import Recording, validate
+from .recording import Recording, validate
 
 __all__ = ["to_rosbag", "DEFAULT_TOPICS", "DEVICE_RATES"]
 
