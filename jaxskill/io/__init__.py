@@ -1,13 +1,18 @@
 """Recordings: the :class:`Recording` container, its file formats, and import from lab recordings.
 
-Modules: :mod:`~jaxskill.io.recording` (``Recording``, ``validate``, ``UNITS``),
-:mod:`~jaxskill.io.atomic` (``atomic_write``), :mod:`~jaxskill.io.npz` and :mod:`~jaxskill.io.csv_native`
-(the native formats), :mod:`~jaxskill.io.loader` (``load`` by format), :mod:`~jaxskill.io.ros`
-(``from_rosbag``, ``bag_topics``), :mod:`~jaxskill.io.c3d` (``from_c3d``), :mod:`~jaxskill.io.csv_import`
-(``from_csv``: CSV exports through a column map), :mod:`~jaxskill.io.events` (``read_events``,
-``with_events``), :mod:`~jaxskill.io.clock` (several streams onto one clock),
-:mod:`~jaxskill.io.import_report` (``ImportReport``, ``StreamInfo``), :mod:`~jaxskill.io.export`
-(``to_rosbag``, ``DEVICE_RATES``, ``DEFAULT_TOPICS``).
+Modules, one idea each:
+
+* :mod:`~jaxskill.io.recording`: ``Recording``, ``validate``, ``UNITS``;
+* :mod:`~jaxskill.io.atomic`: ``atomic_write``;
+* :mod:`~jaxskill.io.npz`, :mod:`~jaxskill.io.csv_native`: the native ``.npz`` and CSV formats;
+* :mod:`~jaxskill.io.options`: ``ImportOptions``, the options every importer shares;
+* :mod:`~jaxskill.io.ros`, :mod:`~jaxskill.io.c3d`, :mod:`~jaxskill.io.csv_import`: ``from_rosbag``
+  (ROS 1 / ROS 2 bags), ``from_c3d``, ``from_csv`` (CSV exports through a column map);
+* :mod:`~jaxskill.io.clock`: their shared back end, several device streams onto one clock;
+* :mod:`~jaxskill.io.import_report`: ``ImportReport``, ``StreamInfo``;
+* :mod:`~jaxskill.io.events`: ``read_events``, ``with_events`` (perturbation events);
+* :mod:`~jaxskill.io.export`: ``to_rosbag``, ``DEVICE_RATES``, ``DEFAULT_TOPICS``;
+* :mod:`~jaxskill.io.loader`: ``load`` by format.
 """
 
 from .atomic import atomic_write as atomic_write
@@ -25,12 +30,18 @@ from .import_report import StreamInfo as StreamInfo
 from .loader import load as load
 from .npz import load_npz as load_npz
 from .npz import save_npz as save_npz
+from .options import ImportOptions as ImportOptions
 from .recording import UNITS as UNITS
 from .recording import Recording as Recording
 from .recording import validate as validate
 from .ros import bag_topics as bag_topics
+from .ros import default_topics as default_topics
 from .ros import from_rosbag as from_rosbag
 
-__all__ = ["Recording", "validate", "UNITS", "atomic_write", "save_npz", "load_npz", "save_csv", "load_csv",
-           "load", "from_rosbag", "bag_topics", "from_c3d", "from_csv", "read_events", "with_events",
-           "ImportReport", "StreamInfo", "to_rosbag", "DEVICE_RATES", "DEFAULT_TOPICS"]
+__all__ = [
+    "Recording", "validate", "UNITS", "atomic_write",
+    "save_npz", "load_npz", "save_csv", "load_csv", "load",
+    "ImportOptions", "ImportReport", "StreamInfo",
+    "from_rosbag", "bag_topics", "default_topics", "from_c3d", "from_csv", "read_events", "with_events",
+    "to_rosbag", "DEVICE_RATES", "DEFAULT_TOPICS",
+]

@@ -8,29 +8,26 @@ import numpy as np
 
 from .clock import _assemble, _check_exists, _Stream
 from .import_report import ImportReport, StreamInfo
+from .options import UNIT_ROLES, ImportOptions, _resolve
 from .recording import UNITS, Recording
 
 __all__ = ["from_csv"]
 
 
-def from_csv(path, columns: dict, *, units: dict[str, str] | None = None, fs: float | None = None,
-             clock: str | None = None, delimiter: str | None = None, skiprows: int = 0,
-             emg_clock: str = "own", gap_factor: float = 3.0, on_nan: str = "raise",
-             missing: str = "raise", offsets: dict[str, float] | None = None,
-             protocol: str = "") -> tuple[Recording, ImportReport]:
+def from_csv(path, columns: dict | None = None, options: ImportOptions | None = None,
+             **overrides) -> tuple[Recording, ImportReport]:
     """Read a CSV export (EMG systems, F/T loggers, motion capture) through a small column map.
 
     Args:
-        path: the CSV file; one header row naming the columns (after ``skiprows`` preamble lines).
-        columns: role -> column name(s): ``"time"`` (one column; omit it and give ``fs`` for files
-            without one), ``"position"`` (3), ``"force"`` (3), ``"joint_angles"`` (any), ``"emg"`` (any),
-            ``"command"`` (3, SI), and any other name -> list of columns for ``report.extra``.
-        units: role -> unit of those columns, from :data:`jaxskill.io.UNITS` (defaults: s, m, N, rad, V),
-            e.g. ``{"time": "ms", "position": "mm", "emg": "mV"}``.
-        fs: sample rate of the main clock (Hz); without a time column it also dates rows (row i at i/fs).
-        delimiter: default: sniffed from the header (``,``, ``;``, tab).
-        offsets: role -> known clock offset (s) subtracted from that role's times (module docstring).
-        protocol: stored as ``Recording.protocol``.
+        path: the CSV file; one header row naming the columns (after ``options.skiprows`` preamble lines;
+            ``options.delimiter`` default: sniffed from the header, ``,``, ``;`` or tab).
+        columns: role -> column name(s) (default: ``options.sources``): ``"time"`` (one column; omit it
+            and give ``fs`` for files without one: row i at i / fs), ``"position"`` (3), ``"force"`` (3),
+            ``"joint_angles"`` (any), ``"emg"`` (any), ``"command"`` (3, SI), and any other name -> list of
+            columns for ``report.extra``.
+        options: :class:`~jaxskill.io.ImportOptions`; ``**overrides`` replace its fields, e.g.
+            ``units={"time": "ms", "position": "mm", "emg": "mV"}`` (role -> unit of those columns, from
+            :data:`jaxskill.io.UNITS`; defaults s, m, N, rad, V) or ``clock="force"``.
 
     Rows where a role's columns are all empty belong to another device (files that interleave a 2 kHz
     sEMG and a 100 Hz F/T logger in one table leave the slower columns blank); each role keeps only
@@ -48,29 +45,12 @@ def from_csv(path, columns: dict, *, units: dict[str, str] | None = None, fs: fl
         ``(recording, report)``.
     """
     path = _check_exists(path)
-    units = dict(units or {})
-    quantities = {"time": "time", "position": "length", "force": "force", "joint_angles": "angle",
-                  "emg": "voltage"}
-    for role, u in units.items():
-        q = quantities.get(role)
-        if q is None:
-            raise ValueError(f"units: unknown role {role!r}; expected some of {list(quantities)}.")
-        if u not in UNITS[q]:
-            raise ValueError(f"units[{role!r}] = {u!r}; known {q} units are {list(UNITS[q])}.")
-    with open(path, newline="") as fh:
-        lines = fh.read().splitlines()[skiprows:]
-    if not lines:
-        raise ValueError(f"{path}: empty CSV file.")
-    if delimiter is None:
-        try:
-            delimiter = csv.Sniffer().sniff(lines[0], delimiters=",;\t").delimiter
-        except csv.Error:
-            delimiter = ","
-    rows = list(csv.reader(lines, delimiter=delimiter))
-    header = [h.strip() for h in rows[0]]
-    body = [r for r in rows[1:] if any(x.strip() for x in r)]
-    if not body:
-        raise ValueError(f"{path}: no data rows after the header.")
+    opts = _resolve(options, overrides)
+    columns = columns if columns is not None else opts.sources
+    if columns is None:
+        raise ValueError(f"{path}: from_csv needs a column map (columns=, or ImportOptions.sources).")
+    units = opts.units or {}
+    header, body = _read_table(path, opts)
 
     def col(name: str, role: str) -> np.ndarray:
         if name not in header:
@@ -90,8 +70,8 @@ def from_csv(path, columns: dict, *, units: dict[str, str] | None = None, fs: fl
         if np.any(np.isnan(t)):
             raise ValueError(f"{path}: time column {columns['time']!r} has empty or NaN cells "
                              f"(first at data row {int(np.argmax(np.isnan(t))) + 1}).")
-    elif fs is not None:
-        t = np.arange(len(body)) / float(fs)
+    elif opts.fs is not None:
+        t = np.arange(len(body)) / opts.fs
     else:
         raise ValueError(f"{path}: the column map has no 'time' column; give one or pass fs.")
     streams = {}
@@ -102,12 +82,32 @@ def from_csv(path, columns: dict, *, units: dict[str, str] | None = None, fs: fl
         if not names:
             raise ValueError(f"columns[{role!r}] is empty.")
         v = np.stack([col(n, role) for n in names], axis=1)
-        if role in quantities:
-            v = v * UNITS[quantities[role]][units.get(role, next(iter(UNITS[quantities[role]])))]
+        if role in UNIT_ROLES:
+            table = UNITS[UNIT_ROLES[role]]
+            v = v * table[units.get(role, next(iter(table)))]
         keep = ~np.all(np.isnan(v), axis=1)
         if not keep.any():
             raise ValueError(f"{path}: the columns of {role!r} ({names}) are empty.")
         streams[role] = _Stream(StreamInfo(name=role, source=", ".join(names), stamps="file",
                                            channels=names), t[keep], v[keep])
-    return _assemble(streams, source=str(path), clock=clock, fs=fs, emg_clock=emg_clock,
-                     gap_factor=gap_factor, on_nan=on_nan, missing=missing, offsets=offsets, protocol=protocol)
+    return _assemble(streams, opts, source=str(path))
+
+
+def _read_table(path, opts: ImportOptions) -> tuple[list[str], list[list[str]]]:
+    """``(header, data rows)`` of a CSV file, blank rows left out."""
+    with open(path, newline="") as fh:
+        lines = fh.read().splitlines()[opts.skiprows:]
+    if not lines:
+        raise ValueError(f"{path}: empty CSV file.")
+    delimiter = opts.delimiter
+    if delimiter is None:
+        try:
+            delimiter = csv.Sniffer().sniff(lines[0], delimiters=",;\t").delimiter
+        except csv.Error:
+            delimiter = ","
+    rows = list(csv.reader(lines, delimiter=delimiter))
+    header = [h.strip() for h in rows[0]]
+    body = [r for r in rows[1:] if any(x.strip() for x in r)]
+    if not body:
+        raise ValueError(f"{path}: no data rows after the header.")
+    return header, body

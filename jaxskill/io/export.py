@@ -1,10 +1,12 @@
 """Write a :class:`jaxskill.io.Recording` out as a ROS 2 bag, each stream at its own device rate.
 
-The inverse of :func:`jaxskill.io.from_rosbag`, for tests, demonstrations and for handing a
-synthetic experiment to ROS tools: Srivastava's lab records each device on its own clock (sEMG ~2 kHz,
-motion capture 240 Hz, robot 200 Hz, F/T sensor 1 kHz). :func:`to_rosbag` samples every field of a
-recording (simulate it at a rate that all device rates divide, e.g. 6 kHz, and each stream is an exact
-subsample; otherwise it is interpolated linearly) and writes
+The inverse of :func:`jaxskill.io.from_rosbag`, for tests, demonstrations and for handing a synthetic
+experiment to ROS tools. A lab records each device on its own clock (Srivastava 2025, "Physics-Informed
+Multimodal Framework for Estimating Human Arm Endpoint Impedance During Physical Human-Robot Interaction",
+MSc thesis, TU Delft: sEMG ~2 kHz, motion capture 240 Hz, robot 200 Hz, F/T sensor 1 kHz, the
+:data:`DEVICE_RATES`). :func:`to_rosbag` samples every field of a recording (simulate it at a rate that
+all device rates divide, e.g. 6 kHz, and each stream is an exact subsample; otherwise it is interpolated
+linearly) and writes
 
 * ``force`` -> geometry_msgs/WrenchStamped (torque 0), ``position`` -> geometry_msgs/PoseStamped
   (identity orientation), ``joint_angles`` -> sensor_msgs/JointState (``q1..qJ``), ``emg`` ->
@@ -13,7 +15,7 @@ subsample; otherwise it is interpolated linearly) and writes
   one per onset, whose vector is the signed unit direction.
 
 ``offsets`` gives a device a clock that runs ahead by that many seconds (its stamps are true time plus
-the offset), to exercise :func:`~jaxskill.io.from_rosbag`'s ``offsets=`` correction; ``latency``
+the offset), to exercise the ``offsets`` correction of :func:`~jaxskill.io.from_rosbag`; ``latency``
 delays the bag receive times of the header-stamped messages.
 """
 
@@ -32,10 +34,11 @@ __all__ = ["to_rosbag", "DEFAULT_TOPICS", "DEVICE_RATES"]
 
 DEFAULT_TOPICS = {"force": "/ft/wrench", "position": "/tool/pose", "joint_angles": "/joint_states",
                   "emg": "/emg", "command": "/perturbation/command", "events": "/perturbation/events"}
-# Srivastava's devices: F/T sensor, motion capture, robot joint states and command, sEMG (Hz)
+# Srivastava 2025's devices (Hz): F/T sensor, motion capture, robot joint states and command, sEMG
 DEVICE_RATES = {"force": 1000.0, "position": 240.0, "joint_angles": 200.0, "emg": 2000.0, "command": 200.0}
 
 _NS = 1_000_000_000
+_ROLES = ("force", "position", "joint_angles", "emg", "command")
 
 
 def _sample(t_src: np.ndarray, v: np.ndarray, fs_src: float, rate: float) -> tuple[np.ndarray, np.ndarray]:
@@ -75,7 +78,6 @@ def to_rosbag(rec: Recording, path, *, rates: dict[str, float] | None = None,
         so a failure leaves nothing behind.
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
 
     validate(rec, source="to_rosbag: rec")
     path = Path(path)
@@ -86,16 +88,37 @@ def to_rosbag(rec: Recording, path, *, rates: dict[str, float] | None = None,
     rates = dict(DEVICE_RATES if rates is None else rates)
     topics = {**DEFAULT_TOPICS, **(topics or {})}
     offsets = dict(offsets or {})
-    roles = ("force", "position", "joint_angles", "emg", "command")
+    _check_args(rates, offsets, topics, latency)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    bag = tmp / "bag"
+    try:
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        with Writer(bag, version=8, storage_plugin=plugin) as w:
+            _write(w, rec, rates, offsets, topics, t0, latency)
+        if path.exists():
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+        bag.rename(path)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return path
+
+
+def _check_args(rates: dict, offsets: dict, topics: dict, latency: float) -> None:
     for name, d in (("rates", rates), ("offsets", offsets), ("topics", topics)):
-        bad = [k for k in d if k not in roles + (("events",) if name == "topics" else ())]
+        bad = [k for k in d if k not in _ROLES + (("events",) if name == "topics" else ())]
         if bad:
-            raise ValueError(f"{name}: unknown role(s) {bad}; expected some of {list(roles)}.")
+            raise ValueError(f"{name}: unknown role(s) {bad}; expected some of {list(_ROLES)}.")
     for k, r in rates.items():
         if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
             raise ValueError(f"rates[{k!r}] must be a positive rate in Hz, got {r!r}.")
     if latency < 0:
         raise ValueError(f"latency must be >= 0 s, got {latency!r}.")
+
+
+def _write(w, rec: Recording, rates: dict, offsets: dict, topics: dict, t0: float, latency: float) -> None:
+    """Write every stream of ``rec`` (and its events) through the open rosbag2 writer ``w``."""
+    from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
     g = ts.types
@@ -115,7 +138,6 @@ def to_rosbag(rec: Recording, path, *, rates: dict[str, float] | None = None,
     zero = V3(x=0.0, y=0.0, z=0.0)
     n_joint = 0 if rec.joint_angles is None else int(rec.joint_angles.shape[1])
     joint_names = [f"q{i + 1}" for i in range(n_joint)]
-    layout = g["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
     makers = {
         "force": ("geometry_msgs/msg/WrenchStamped", lambda h, v: g["geometry_msgs/msg/WrenchStamped"](
             header=h, wrench=g["geometry_msgs/msg/Wrench"](force=V3(x=v[0], y=v[1], z=v[2]), torque=zero))),
@@ -129,47 +151,34 @@ def to_rosbag(rec: Recording, path, *, rates: dict[str, float] | None = None,
     }
     sources = {"force": rec.force, "position": rec.position, "joint_angles": rec.joint_angles,
                "command": rec.command}
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    bag = tmp / "bag"
-    try:
-        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-        with Writer(bag, version=8, storage_plugin=plugin) as w:
-            for role, arr in sources.items():
-                if arr is None:
-                    continue
-                mt, make = makers[role]
-                t, v = _sample(t_main, np.asarray(arr, np.float64), rec.fs, rates.get(role, rec.fs))
-                conn = w.add_connection(topics[role], mt, typestore=ts)
-                off = offsets.get(role, 0.0)
-                lat = int(round(latency * _NS))
-                for ti, vi in zip(t, v):
-                    st = ns(ti + off)
-                    w.write(conn, st + lat, ts.serialize_cdr(make(header(st, "world"), vi.tolist()), mt))
-            if rec.emg is not None:
-                te = t_main if rec.emg_time is None else (
-                    float(rec.emg_time[0]) + np.arange(rec.emg_time.shape[0]) / rec.emg_rate)
-                t, v = _sample(te, np.asarray(rec.emg, np.float64), rec.emg_rate, rates.get("emg", rec.emg_rate))
-                mt = "std_msgs/msg/Float32MultiArray"
-                conn = w.add_connection(topics["emg"], mt, typestore=ts)
-                off = offsets.get("emg", 0.0)
-                M = g[mt]
-                for ti, vi in zip(t, v.astype(np.float32)):
-                    w.write(conn, ns(ti + off), ts.serialize_cdr(M(layout=layout, data=vi), mt))
-            if rec.event_time is not None:
-                mt = "geometry_msgs/msg/Vector3Stamped"
-                conn = w.add_connection(topics["events"], mt, typestore=ts)
-                off = offsets.get("command", 0.0)
-                for te_, a, sg in zip(np.asarray(rec.event_time, np.float64), np.asarray(rec.event_axis),
-                                      np.asarray(rec.event_sign)):
-                    d = np.zeros(3)
-                    d[int(a)] = float(sg)
-                    st = ns(te_ + off)
-                    w.write(conn, st, ts.serialize_cdr(makers["command"][1](header(st, "world"), d.tolist()), mt))
-        if path.exists():
-            shutil.rmtree(path) if path.is_dir() else path.unlink()
-        bag.rename(path)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return path
+    for role, arr in sources.items():
+        if arr is None:
+            continue
+        mt, make = makers[role]
+        t, v = _sample(t_main, np.asarray(arr, np.float64), rec.fs, rates.get(role, rec.fs))
+        conn = w.add_connection(topics[role], mt, typestore=ts)
+        off = offsets.get(role, 0.0)
+        lat = int(round(latency * _NS))
+        for ti, vi in zip(t, v):
+            st = ns(ti + off)
+            w.write(conn, st + lat, ts.serialize_cdr(make(header(st, "world"), vi.tolist()), mt))
+    if rec.emg is not None:
+        te = t_main if rec.emg_time is None else (
+            float(rec.emg_time[0]) + np.arange(rec.emg_time.shape[0]) / rec.emg_rate)
+        t, v = _sample(te, np.asarray(rec.emg, np.float64), rec.emg_rate, rates.get("emg", rec.emg_rate))
+        mt = "std_msgs/msg/Float32MultiArray"
+        conn = w.add_connection(topics["emg"], mt, typestore=ts)
+        off = offsets.get("emg", 0.0)
+        M, layout = g[mt], g["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
+        for ti, vi in zip(t, v.astype(np.float32)):
+            w.write(conn, ns(ti + off), ts.serialize_cdr(M(layout=layout, data=vi), mt))
+    if rec.event_time is not None:
+        mt = "geometry_msgs/msg/Vector3Stamped"
+        conn = w.add_connection(topics["events"], mt, typestore=ts)
+        off = offsets.get("command", 0.0)
+        for te_, a, sg in zip(np.asarray(rec.event_time, np.float64), np.asarray(rec.event_axis),
+                              np.asarray(rec.event_sign)):
+            d = np.zeros(3)
+            d[int(a)] = float(sg)
+            st = ns(te_ + off)
+            w.write(conn, st, ts.serialize_cdr(makers["command"][1](header(st, "world"), d.tolist()), mt))
