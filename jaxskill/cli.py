@@ -64,8 +64,6 @@ def _simulate(args) -> int:
 
 # ---- import sources shared by identify and fit-dmp
 
-_BAG_SUFFIXES = (".bag", ".mcap", ".db3")
-
 _IMPORT_HELP = """\
 RECORDING may be:
   a jaxskill recording   .npz, or .csv in the jaxskill.io layout (events and protocol in <stem>.json)
@@ -87,7 +85,7 @@ Roles: force, position, joint_angles, emg, command (and events for bags; time fo
 --offsets SOURCE=SECONDS,... corrects a device clock known to run ahead (e.g. --offsets /emg=0.05).
 --events FILE attaches perturbation onsets (CSV: onset [s] on the source clock, axis X/Y/Z, sign +-1).
 An import report (rates, offsets, gaps, duplicates, out-of-order stamps, NaN) is printed and written as
-import.json beside the outputs.
+import.json beside the outputs. In Python: jaxskill.io.load(RECORDING, jaxskill.io.ImportOptions(sources=...)).
 """
 
 
@@ -118,85 +116,20 @@ def _kv_list(text: str, what: str) -> dict:
     return out
 
 
-def _is_bag(path: Path) -> bool:
-    return path.suffix.lower() in _BAG_SUFFIXES or (path.is_dir() and (path / "metadata.yaml").exists())
-
-
-def _default_bag_topics(path) -> dict:
-    from jaxskill.io import DEFAULT_TOPICS, bag_topics
-    from jaxskill.io.ros import _MSGTYPES
-
-    found = bag_topics(path)
-    topics = {r: t for r, t in DEFAULT_TOPICS.items() if t in found and found[t][0] in _MSGTYPES[r]}
-    for role in ("force", "position", "joint_angles", "emg"):
-        if role in topics:
-            continue
-        cands = [t for t, (mt, _) in found.items() if mt in _MSGTYPES[role] and t not in topics.values()]
-        if len(cands) == 1:
-            topics[role] = cands[0]
-        elif len(cands) > 1 and role in ("force", "position"):
-            raise ValueError(f"{path}: several {_MSGTYPES[role][0]} topics {cands} could be the {role}; "
-                             f"name one with --map {role}=TOPIC.")
-    for role, mt in (("force", "WrenchStamped"), ("position", "PoseStamped")):
-        if role not in topics:
-            listing = ", ".join(f"{t} ({m})" for t, (m, _) in sorted(found.items()))
-            raise ValueError(f"{path}: no {mt} topic for {role}; name it with --map {role}=TOPIC "
-                             f"(available: {listing}).")
-    return topics
-
-
-def _load_source(args, path):
-    """``(recording, report or None)`` from any supported RECORDING (see _IMPORT_HELP)."""
+def _import_options(args):
+    """The :class:`jaxskill.io.ImportOptions` of the import flags (see _IMPORT_HELP)."""
     from jaxskill import io
 
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"recording file not found: {path}")
-    mapping = _kv_list(args.map, "map") if args.map else None
     offsets = {}
     for k, v in (_kv_list(args.offsets, "offsets") if args.offsets else {}).items():
         try:
             offsets[k] = float(v)
         except (TypeError, ValueError):
             raise ValueError(f"--offsets: {k}={v!r} is not a number of seconds.") from None
-    units = _kv_list(args.units, "units") if args.units else None
-    protocol = getattr(args, "protocol", None) or ""
-    common = dict(fs=args.fs, on_nan=args.on_nan, offsets=offsets or None, protocol=protocol)
-    suffix = path.suffix.lower()
-    if _is_bag(path):
-        bag = path.parent if path.is_file() and suffix in (".mcap", ".db3") else path
-        topics = mapping or _default_bag_topics(bag)
-        bad = {k: v for k, v in topics.items() if not isinstance(v, str)}
-        if bad:
-            raise ValueError(f"--map: a bag role takes one topic, got {bad}.")
-        rec, rep = io.from_rosbag(bag, topics, **common)
-    elif suffix == ".c3d":
-        m = dict(mapping or {})
-        as_list = lambda v: [v] if isinstance(v, str) else list(v)  # noqa: E731
-        unknown = [k for k in m if k not in ("position", "force", "emg")]
-        if unknown:
-            raise ValueError(f"--map: unknown C3D role(s) {unknown}; expected position (a marker), force (3 analog "
-                             f"channels), emg (analog channels).")
-        rec, rep = io.from_c3d(path, marker=m.get("position"), force=as_list(m.get("force", ["Fx", "Fy", "Fz"])),
-                                      emg=as_list(m["emg"]) if "emg" in m else None, **common)
-    elif suffix == ".csv" and mapping is not None:
-        rec, rep = io.from_csv(path, mapping, units=units, **common)
-    elif suffix in (".npz", ".csv"):
-        if mapping or offsets or units:
-            raise ValueError(f"{path}: --map/--offsets/--units apply to imported sources (bag, .c3d, CSV export); "
-                             f"a jaxskill {suffix} recording needs none.")
-        rec, rep = io.load(path), None
-    else:
-        raise ValueError(f"{path}: unknown recording format {suffix!r}; expected a ROS bag (.bag, rosbag2 directory, "
-                         f".mcap, .db3), .c3d, .csv or .npz.")
-    if getattr(args, "events", None):
-        if rep is None:
-            raise ValueError(f"--events: {path} is a jaxskill recording with its own events.")
-        t, a, s = io.read_events(args.events)
-        rec = io.with_events(rec, rep, t, a, s, source=args.events, protocol=protocol or None)
-    if rep is not None:
-        print(rep.summary())
-    return rec, rep
+    return io.ImportOptions(sources=_kv_list(args.map, "map") if args.map else None, offsets=offsets or None,
+                            units=_kv_list(args.units, "units") if args.units else None, fs=args.fs,
+                            on_nan=args.on_nan, protocol=getattr(args, "protocol", None) or "",
+                            events=getattr(args, "events", None))
 
 
 def _report_json(rep) -> str:
@@ -277,7 +210,9 @@ def _identify(args) -> int:
 
     from jaxskill import identify, io, plot
 
-    rec, rep = _load_source(args, args.recording)
+    rec, rep = io.load_with_report(args.recording, _import_options(args))
+    if rep is not None:
+        print(rep.summary())
     protocol = args.protocol or rec.protocol
     if protocol not in identify.PROTOCOLS:
         raise ValueError(f"{args.recording}: no protocol recorded; pass --protocol sin2 or pulses.")
@@ -400,123 +335,19 @@ def _pipeline(args) -> int:
     return 0
 
 
-def _read_trajectory(path, channels, dt):
-    """``(y (T, D), dt, names)`` from a .csv (header ``name [unit]``) or .npz (a jaxskill recording, or
-    arrays by name), ``channels`` a list of column / array names or None (position or every column)."""
-    import csv
-
-    import numpy as np
-
-    from jaxskill import io
-
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"trajectory file not found: {path}")
-    suffix = path.suffix.lower()
-    cols: dict[str, np.ndarray] = {}
-    t = None
-    if suffix == ".npz":
-        try:
-            npz = np.load(path, allow_pickle=False)
-        except Exception as err:  # zip errors, truncated or pickled files
-            raise ValueError(f"{path}: not a readable .npz file ({err}).") from err
-        with npz as data:
-            if "__meta__" in data.files:  # a jaxskill recording: its fields
-                rec = io.load(path)
-                t = np.asarray(rec.time)
-                fields = {"position": rec.position, "force": rec.force, "joint_angles": rec.joint_angles,
-                          "activation": rec.activation}
-                cols = {k: np.asarray(v) for k, v in fields.items() if v is not None}
-                channels = channels or ["position"]
-            else:
-                cols = {k: np.asarray(data[k], float) for k in data.files}
-                t = cols.pop("time", cols.pop("t", None))
-    elif suffix == ".csv":
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-        if len(rows) < 3:
-            raise ValueError(f"{path}: needs a header row and at least 2 data rows.")
-        names = [h.split("[")[0].strip() for h in rows[0]]
-        units = [h.split("[")[1].rstrip("] ") if "[" in h else "" for h in rows[0]]
-        try:
-            data = np.array([[float(v) for v in r] for r in rows[1:] if r], float)
-        except ValueError as err:
-            raise ValueError(f"{path}: non-numeric value ({err}).") from err
-        if data.shape[1] != len(names):
-            raise ValueError(f"{path}: {data.shape[1]} values per row but {len(names)} header names.")
-        cols = dict(zip(names, data.T))
-        if "time" in cols:
-            t = cols.pop("time") * (1e-3 if units[names.index("time")] == "ms" else 1.0)
-        if channels is None and all(c in cols for c in "xyz"):
-            channels = ["x", "y", "z"]
-    else:
-        raise ValueError(f"{path}: unknown trajectory format '{suffix}'; expected .csv or .npz.")
-    channels = channels or sorted(cols)
-    missing = [c for c in channels if c not in cols]
-    if missing:
-        raise ValueError(f"{path}: missing channel(s) {missing}; available: {sorted(cols)}.")
-    parts = [np.asarray(cols[c], float).reshape(len(cols[c]), -1) for c in channels]
-    if len({p.shape[0] for p in parts}) != 1:
-        raise ValueError(f"{path}: channels {channels} have different lengths {[p.shape[0] for p in parts]}.")
-    y = np.concatenate(parts, axis=1)
-    if y.shape[0] < 3:
-        raise ValueError(f"{path}: needs at least 3 samples, got {y.shape[0]}.")
-    if not np.all(np.isfinite(y)):
-        raise ValueError(f"{path}: channels {channels} contain non-finite values.")
-    if dt is None:
-        if t is None:
-            raise ValueError(f"{path}: no time column or array; pass --dt.")
-        step = np.diff(np.asarray(t, float))
-        if np.any(step <= 0) or np.ptp(step) > 1e-3 * np.mean(step):
-            raise ValueError(f"{path}: time must be strictly increasing and uniformly sampled.")
-        dt = float(np.mean(step))
-    return y, float(dt), channels
-
-
-def _trajectory_from_recording(rec, channels, path):
-    """``(y (T, D), dt, labels)`` of a Recording's fields (``position``, ``force``, ``joint_angles``,
-    ``command``; default ``position``)."""
-    import numpy as np
-
-    fields = {"position": rec.position, "force": rec.force, "joint_angles": rec.joint_angles, "command": rec.command}
-    have = sorted(k for k, v in fields.items() if v is not None)
-    channels = channels or ["position"]
-    missing = [c for c in channels if c not in have]
-    if missing:
-        raise ValueError(f"{path}: missing channel(s) {missing}; the imported recording has {have}.")
-    parts, labels = [], []
-    for c in channels:
-        v = np.asarray(fields[c], float)
-        parts.append(v)
-        sub = "xyz" if v.shape[1] == 3 and c != "joint_angles" else [str(i + 1) for i in range(v.shape[1])]
-        labels += [f"{c} {s}" for s in sub]
-    y = np.concatenate(parts, axis=1)
-    if not np.all(np.isfinite(y)):
-        raise ValueError(f"{path}: channels {channels} contain non-finite values.")
-    return y, 1.0 / rec.fs, labels
-
-
 def _fit_dmp(args) -> int:
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxskill import dmp, plot
+    from jaxskill import dmp, io, plot
 
     channels = [c for c in args.channels.split(",") if c] if args.channels else None
     path = Path(args.trajectory)
-    imported = bool(args.map) or path.suffix.lower() == ".c3d" or (path.exists() and _is_bag(path))
-    if imported:
-        rec, _ = _load_source(args, path)
-        y, dt, labels = _trajectory_from_recording(rec, channels, path)
-        if args.dt is not None:
-            raise ValueError(f"--dt: {path} is imported onto its own clock ({1.0 / dt:g} Hz); use --fs to change it.")
-        names = channels or ["position"]
-    else:
-        y, dt, names = _read_trajectory(args.trajectory, channels, args.dt)
-        d = y.shape[1]
-        labels = list(names) if len(names) == d else (
-            [f"{n} {s}" for n in names for s in ("xyz" if d // len(names) == 3 else range(1, d // len(names) + 1))]
-            if d % len(names) == 0 else [f"channel {i}" for i in range(d)])
+    traj = io.load_trajectory(path, channels, _import_options(args), dt=args.dt)
+    if traj.report is not None:
+        print(traj.report.summary())
+    y, dt, names, labels = traj.y, traj.dt, traj.channels, traj.labels
+    imported = traj.report is not None
     model = dmp.fit(jnp.asarray(y), dt, n_basis=args.n_basis, formulation=args.formulation, method=args.method,
                     reg=args.reg)
     x, _, _ = dmp.rollout(model, y.shape[0], dt)

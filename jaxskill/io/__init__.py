@@ -12,7 +12,11 @@ Modules, one idea each:
 * :mod:`~jaxskill.io.import_report`: ``ImportReport``, ``StreamInfo``;
 * :mod:`~jaxskill.io.events`: ``read_events``, ``with_events`` (perturbation events);
 * :mod:`~jaxskill.io.export`: ``to_rosbag``, ``DEVICE_RATES``, ``DEFAULT_TOPICS``;
-* :mod:`~jaxskill.io.loader`: ``load`` by format.
+* :mod:`~jaxskill.io.loader`: ``load`` and ``load_with_report``: any source, the reader picked by its format;
+* :mod:`~jaxskill.io.trajectory`: ``load_trajectory`` (channels over time, e.g. for a DMP).
+
+``load(path, ImportOptions(...))`` reads a jaxskill ``.npz``/``.csv``, a ROS 1/2 bag, a C3D file or a CSV
+export alike.
 """
 
 from .atomic import atomic_write as atomic_write
@@ -28,6 +32,8 @@ from .export import to_rosbag as to_rosbag
 from .import_report import ImportReport as ImportReport
 from .import_report import StreamInfo as StreamInfo
 from .loader import load as load
+from .loader import load_with_report as load_with_report
+from .loader import source_format as source_format
 from .npz import load_npz as load_npz
 from .npz import save_npz as save_npz
 from .options import ImportOptions as ImportOptions
@@ -37,10 +43,13 @@ from .recording import validate as validate
 from .ros import bag_topics as bag_topics
 from .ros import default_topics as default_topics
 from .ros import from_rosbag as from_rosbag
+from .trajectory import Trajectory as Trajectory
+from .trajectory import load_trajectory as load_trajectory
 
 __all__ = [
     "Recording", "validate", "UNITS", "atomic_write",
-    "save_npz", "load_npz", "save_csv", "load_csv", "load",
+    "save_npz", "load_npz", "save_csv", "load_csv", "load", "load_with_report", "source_format",
+    "load_trajectory", "Trajectory",
     "ImportOptions", "ImportReport", "StreamInfo",
     "from_rosbag", "bag_topics", "default_topics", "from_c3d", "from_csv", "read_events", "with_events",
     "to_rosbag", "DEVICE_RATES", "DEFAULT_TOPICS",

@@ -133,7 +133,7 @@ class ImportOptions:
             _fail("delimiter", "one character or None", self.delimiter)
         if self.clock is not None and not (isinstance(self.clock, str) and self.clock):
             _fail("clock", "a stream name or None", self.clock)
-        if self.force_unit not in UNITS["force"]:
+        if not isinstance(self.force_unit, str) or self.force_unit not in UNITS["force"]:
             _fail("force_unit", f"a force unit, one of {list(UNITS['force'])}", self.force_unit)
         if self.events is not None and not isinstance(self.events, (str, os.PathLike)):
             _fail("events", "the path of an events CSV file or None", self.events)
@@ -220,7 +220,7 @@ def _units(units) -> dict[str, str] | None:
         q = UNIT_ROLES.get(role)
         if q is None:
             raise ValueError(f"ImportOptions.units: unknown role {role!r}; expected some of {list(UNIT_ROLES)}.")
-        if u not in UNITS[q]:
+        if not isinstance(u, str) or u not in UNITS[q]:
             raise ValueError(f"ImportOptions.units[{role!r}] must be a {q} unit; known {q} units are "
                              f"{list(UNITS[q])}, got {u!r}.")
     return dict(units) or None
