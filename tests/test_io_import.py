@@ -559,3 +559,159 @@ def test_synthetic_pulse_experiment_at_2khz_bag_gives_the_in_memory_K(tmp_path):
     rel = np.asarray(bag.K) / np.asarray(mem.K) - 1.0
     print("pulses: K in memory", np.asarray(mem.K), "from the bag", np.asarray(bag.K), "relative", rel)
     assert np.all(np.abs(rel) < 0.01), rel
+
+
+# --------------------------------------------------------------------------- ImportOptions, load, load_trajectory
+
+
+@pytest.mark.parametrize("field,value,match", [
+    ("on_nan", "skip", r"ImportOptions\.on_nan must be 'raise' or 'interpolate', got 'skip'"),
+    ("missing", "zero", r"ImportOptions\.missing must be 'raise' or 'nan', got 'zero'"),
+    ("emg_clock", "shared", r"ImportOptions\.emg_clock must be 'own' or 'main', got 'shared'"),
+    ("align", "last", r"ImportOptions\.align must be 'stamps' or 'first', got 'last'"),
+    ("stamps", "receive", r"ImportOptions\.stamps must be 'header' or 'bag', got 'receive'"),
+    ("emg_layout", "rows", r"ImportOptions\.emg_layout must be 'sample' or 'block', got 'rows'"),
+    ("emg_block_stamp", "middle", r"ImportOptions\.emg_block_stamp must be 'first' or 'last', got 'middle'"),
+    ("protocol", "steps", r"ImportOptions\.protocol must be '' or 'sin2' or 'pulses', got 'steps'"),
+    ("fs", float("nan"), r"ImportOptions\.fs must be a positive rate in Hz or None, got nan"),
+    ("fs", -200.0, r"ImportOptions\.fs must be a positive rate in Hz or None, got -200\.0"),
+    ("emg_fs", float("inf"), r"ImportOptions\.emg_fs must be a positive rate in Hz or None, got inf"),
+    ("gap_factor", float("nan"), r"ImportOptions\.gap_factor must be a finite number > 1 .*got nan"),
+    ("gap_factor", 1.0, r"ImportOptions\.gap_factor must be a finite number > 1 .*got 1\.0"),
+    ("emg_channels", 0, r"ImportOptions\.emg_channels must be a channel count >= 1 or None, got 0"),
+    ("skiprows", -1, r"ImportOptions\.skiprows must be a line count >= 0, got -1"),
+    ("delimiter", ";;", r"ImportOptions\.delimiter must be one character or None, got ';;'"),
+    ("force_unit", "lbf", r"ImportOptions\.force_unit must be a force unit, one of \['N', 'kN', 'mN'\], got 'lbf'"),
+    ("clock", "", r"ImportOptions\.clock must be a stream name or None, got ''"),
+    ("offsets", {"/emg": float("nan")}, r"ImportOptions\.offsets\['/emg'\] must be a finite number of s.*got nan"),
+    ("sources", {"force": 3}, r"ImportOptions\.sources\['force'\] must be a source name or a non-empty sequence"),
+    ("units", {"position": "inch"}, r"ImportOptions\.units\['position'\] must be a length unit; known length units "
+                                    r"are \['m', 'cm', 'mm'\], got 'inch'"),
+    ("units", {"speed": "m/s"}, r"ImportOptions\.units: unknown role 'speed'; expected some of \['time'"),
+])
+def test_import_options_name_the_field_the_expected_and_what_came(field, value, match):
+    from jaxskill.io import ImportOptions
+
+    with pytest.raises(ValueError, match=match):
+        ImportOptions(**{field: value})
+
+
+def test_import_options_frozen_normalized_replace():
+    import dataclasses
+
+    from jaxskill.io import ImportOptions
+
+    o = ImportOptions(sources={"force": ["Fx", "Fy", "Fz"], "time": "t"}, offsets={"/emg": 1}, fs=100)
+    assert o.sources == {"force": ("Fx", "Fy", "Fz"), "time": "t"} and o.offsets == {"/emg": 1.0}
+    assert isinstance(o.fs, float) and o.fs == 100.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.fs = 200.0
+    assert ImportOptions(sources={}, offsets={}, units={}) == ImportOptions()
+    assert o.replace(on_nan="interpolate").on_nan == "interpolate" and o.on_nan == "raise"
+    with pytest.raises(ValueError, match="ImportOptions.on_nan"):
+        o.replace(on_nan="bridge")
+    with pytest.raises(TypeError, match=r"unknown import option\(s\) \['fps'\]"):
+        o.replace(fps=100.0)
+    with pytest.raises(ValueError, match="emg_layout='block' needs emg_fs"):
+        ImportOptions(emg_layout="block")
+
+
+def test_importers_take_import_options(bag2):
+    from jaxskill.io import ImportOptions, default_topics
+
+    assert default_topics(bag2) == TOPICS  # the bag's only topic of each type
+    kw, rep_kw = from_rosbag(bag2, TOPICS, clock="position", stamps="bag")
+    opts = ImportOptions(clock="position", stamps="bag")
+    for rec, rep in (from_rosbag(bag2, TOPICS, opts), from_rosbag(bag2, options=opts.replace(sources=TOPICS)),
+                     from_rosbag(bag2, options=opts)):
+        np.testing.assert_array_equal(np.asarray(rec.force), np.asarray(kw.force))
+        assert rep.t0 == rep_kw.t0 and rep.streams["force"].stamps == "bag"
+
+
+def _same_rec(a, b):
+    for name in ("time", "position", "force", "emg", "joint_angles", "event_time"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
+
+
+def test_load_dispatches_every_format(tmp_path, bag2):
+    import jax.numpy as jnp
+
+    from jaxskill.io import ImportOptions, source_format
+
+    t = np.arange(500) / 1000.0
+    rec = io.Recording(time=jnp.asarray(t), position=jnp.asarray(f_pos(t)), force=jnp.asarray(f_force(t)), fs=1000.0)
+    for p, fmt in ((io.save_npz(rec, tmp_path / "r.npz"), "npz"), (io.save_csv(rec, tmp_path / "r.csv"), "csv")):
+        assert source_format(p) == fmt
+        back, rep = io.load_with_report(p)
+        assert rep is None
+        np.testing.assert_allclose(np.asarray(back.force), np.asarray(rec.force), atol=1e-6)
+        with pytest.raises(ValueError, match=rf"ImportOptions offsets apply to imported sources.*jaxskill .{fmt}"):
+            io.load(p, ImportOptions(offsets={"force": 0.1}))
+    # a rosbag2 directory, its .db3 file, a ROS 1 .bag
+    ref, _ = from_rosbag(bag2, TOPICS, clock="position")
+    opts = ImportOptions(sources=TOPICS, clock="position")
+    for p in (bag2, next(bag2.glob("*.db3")), write_bag(tmp_path / "trial.bag", ros1=True)):
+        assert source_format(p) == "bag"
+        back, rep = io.load_with_report(p, opts)
+        assert rep.fs == pytest.approx(200.0)
+        np.testing.assert_allclose(np.asarray(back.force), np.asarray(ref.force), atol=1e-9)
+    # C3D: force from the analog channels Fx, Fy, Fz unless the sources name others
+    c3d = write_c3d(tmp_path / "t.c3d")
+    assert source_format(c3d) == "c3d"
+    back = io.load(c3d, ImportOptions(sources={"position": "hand", "emg": ("EMG1", "EMG2")}))
+    _same_rec(back, from_c3d(c3d, marker="hand", emg=["EMG1", "EMG2"], force=["Fx", "Fy", "Fz"])[0])
+    with pytest.raises(ValueError, match=r"unknown C3D role\(s\) \['joint_angles'\]"):
+        io.load(c3d, ImportOptions(sources={"position": "hand", "joint_angles": "q1"}))
+    # a CSV export: a .csv with sources
+    exp = write_csv(tmp_path / "export.csv")
+    assert source_format(exp, ImportOptions(sources=COLS)) == "csv_export"
+    _same_rec(io.load(exp, ImportOptions(sources=COLS, units=UNITS, clock="force")),
+              from_csv(exp, COLS, units=UNITS, clock="force")[0])
+    # errors name the file
+    with pytest.raises(ValueError, match=r"x.mat: unknown recording format '.mat'"):
+        io.load(tmp_path / "x.mat")
+    with pytest.raises(FileNotFoundError, match="none.c3d"):
+        io.load(tmp_path / "none.c3d")
+    with pytest.raises(FileNotFoundError, match="no_bag_here"):
+        io.load(tmp_path / "no_bag_here")
+
+
+def test_load_attaches_an_events_file(tmp_path, bag2):
+    from jaxskill.io import ImportOptions
+
+    ev = tmp_path / "events.csv"
+    ev.write_text(f"onset [s],axis,sign\n{T0 + 0.30:.6f},Z,-1\n{T0 + 0.70:.6f},1,1\n")
+    rec = io.load(bag2, ImportOptions(sources={"force": "/ft", "position": "/pose"}, clock="position",
+                                      events=ev, protocol="pulses"))
+    assert rec.protocol == "pulses"
+    np.testing.assert_allclose(np.asarray(rec.event_time), [0.25, 0.65], atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(rec.event_axis), [2, 1])
+    npz = io.save_npz(rec, tmp_path / "r.npz")
+    with pytest.raises(ValueError, match="events: .*r.npz is a jaxskill recording with its own events"):
+        io.load(npz, ImportOptions(events=ev))
+
+
+def test_load_trajectory(tmp_path, bag2):
+    from jaxskill.io import ImportOptions, load_trajectory
+
+    opts = ImportOptions(sources=TOPICS, clock="position")
+    tr = load_trajectory(bag2, ["position", "force"], opts)
+    assert tr.y.shape == (189, 6) and tr.dt == pytest.approx(1 / 200.0) and tr.report is not None
+    assert tr.channels == ["position", "force"] and tr.labels[:2] == ["position x", "position y"]
+    with pytest.raises(ValueError, match="dt: .*imported onto its own clock"):
+        load_trajectory(bag2, None, opts, dt=0.01)
+    with pytest.raises(ValueError, match=r"missing channel\(s\) \['activation'\]; the imported recording has"):
+        load_trajectory(bag2, ["activation"], opts)
+    # a plain CSV (time in ms) and an .npz of arrays (dt given)
+    p = tmp_path / "traj.csv"
+    p.write_text("time [ms],a,b\n" + "".join(f"{10 * i},{i},{-i}\n" for i in range(20)))
+    tr = load_trajectory(p, ["a", "b"])
+    assert tr.dt == pytest.approx(0.01) and tr.report is None and tr.labels == ["a", "b"] and tr.y.shape == (20, 2)
+    np.savez(tmp_path / "arr.npz", q=np.zeros((10, 2)))
+    tr = load_trajectory(tmp_path / "arr.npz", dt=0.1)
+    assert tr.channels == ["q"] and tr.labels == ["q 1", "q 2"] and tr.dt == 0.1
+    with pytest.raises(ValueError, match="no time column or array; pass dt"):
+        load_trajectory(tmp_path / "arr.npz")
