@@ -191,3 +191,41 @@ def test_train_mask_and_baselines_count_rollouts(task32):
     assert cma.loss == pytest.approx(float(np.min(cma.trace.loss)))
     assert tune.rollouts_to_reach(grid.trace, loss=grid.loss) <= 6
     assert tune.rollouts_to_reach(grid.trace, loss=-1.0) is None
+
+
+def test_cma_es_is_evosax_and_reaches_a_quadratic_optimum(monkeypatch):
+    """The CMA-ES baseline's optimizer (tune.cmaes.minimize) runs evosax's CMA_ES: on a cheap quadratic
+    over a pytree like the tuner's (a vector and a scalar) it reaches the known optimum within its budget."""
+    from evosax.algorithms import CMA_ES
+
+    calls = {"ask": 0, "tell": 0}
+    for name in calls:
+        orig = getattr(CMA_ES, name)
+
+        def spy(self, *a, _orig=orig, _name=name, **k):
+            calls[_name] += 1
+            return _orig(self, *a, **k)
+
+        monkeypatch.setattr(CMA_ES, name, spy)
+    centre = (np.array([1.0, -2.0, 0.5], np.float32), np.float32(3.0))
+    scales = np.array([1.0, 10.0, 0.3], np.float32)
+
+    def f(pop):  # ((P, 3), (P,)) -> (P,)
+        x, d = (np.asarray(a) for a in pop)
+        return np.sum(scales * (x - centre[0]) ** 2, axis=1) + (d - centre[1]) ** 2
+
+    x0 = (jnp.zeros(3, jnp.float32), jnp.zeros((), jnp.float32))
+    res = tune.cmaes.minimize(f, x0, generations=60, popsize=8, sigma=0.5, seed=0)
+    assert calls == {"ask": 60, "tell": 60} and res.evaluations == 480
+    assert res.x[0].shape == (3,) and res.x[1].shape == () and res.x[0].dtype == jnp.float32
+    np.testing.assert_allclose(res.x[0], centre[0], atol=1e-2)
+    np.testing.assert_allclose(res.x[1], centre[1], atol=1e-2)
+    assert res.loss < 1e-4
+    # the same seed gives the same search; a failed (NaN) evaluation is never the best
+    again = tune.cmaes.minimize(f, x0, generations=60, popsize=8, sigma=0.5, seed=0)
+    assert again.loss == res.loss
+    nan_first = tune.cmaes.minimize(lambda p: np.where(np.arange(8) == 0, np.nan, f(p)), x0, generations=5,
+                                    popsize=8, sigma=0.5, seed=1)
+    assert np.isfinite(nan_first.loss)
+    with pytest.raises(ValueError, match="popsize"):
+        tune.cmaes.minimize(f, x0, generations=1, popsize=1, sigma=0.5)
