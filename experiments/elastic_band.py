@@ -120,6 +120,10 @@ def tuned_task(args, model, path, arm, geometry, key):
                   for name, tr in (("grid (global scale)", grid.trace), ("CMA-ES (same params)", cma.trace))}
     for name, reach in loss_reach.items():
         out[name]["rollouts_to_reach_tuned_loss"] = reach
+    train_loss = {"tuned (Adam)": res.trace.loss[-1], "grid (global scale)": grid.loss,
+                  "CMA-ES (same params)": cma.loss}
+    for name, v in train_loss.items():  # the training objective each search reached (the best it evaluated)
+        out[name]["train_loss"] = float(v)
     return {"methods": out, "train_variations": args.train, "held_out_variations": args.batch,
             "steps": args.steps, "learning_rate": args.lr, "cma_budget_factor": args.cma_factor,
             "cma_popsize": pop,
