@@ -1,3 +1,5 @@
+import contextlib
+
 from jaxskill.platform import use_fast_cpu_flags
 
 use_fast_cpu_flags()
@@ -18,12 +20,23 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
 
 
+@contextlib.contextmanager
+def float64(enabled: bool = True):
+    """JAX in float64 inside the block, the previous setting after it: the suite's one switch of x64 (for
+    module-scoped fixtures; a test takes the ``x64`` fixture)."""
+    prev = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", enabled)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_x64", prev)
+
+
 @pytest.fixture
 def x64():
     """Run a test in float64 (references are float64 numpy/scipy)."""
-    jax.config.update("jax_enable_x64", True)
-    yield
-    jax.config.update("jax_enable_x64", False)
+    with float64():
+        yield
 
 
 def assert_close(a, b, rtol, atol=0.0):

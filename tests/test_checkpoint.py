@@ -8,6 +8,7 @@ import numpy as np
 import optax
 import orbax.checkpoint as ocp
 import pytest
+from conftest import float64
 
 from jaxskill import checkpoint
 
@@ -116,7 +117,7 @@ def test_save_rejects_bad_input(x64, tmp_path):
 
 
 def test_64bit_leaf_needs_x64(tmp_path):
-    with jax.enable_x64(False):
+    with float64(False):
         items = {"stats": np.linspace(0.0, 1.0, 5), "w": jnp.ones(3)}  # numpy float64 while JAX runs in float32
         checkpoint.save(tmp_path, 0, items, META)
         with pytest.raises(ValueError, match=r"leaf '' is float64, which JAX cannot hold with jax_enable_x64 off"):

@@ -19,6 +19,7 @@ from functools import partial
 from pathlib import Path
 
 import pytest
+from conftest import float64
 
 N_DEV = 4
 FAST = ("identify", "dmp", "dmp_batched", "gmm", "hsmm", "errors")
@@ -226,8 +227,7 @@ def _check_gmm():
 
     from jaxskill import gmm
 
-    jax.config.update("jax_enable_x64", True)
-    try:
+    with float64():
         rng = np.random.default_rng(1)
         centres = rng.normal(scale=3, size=(8, 3, 2))
         labels = rng.integers(0, 3, (8, 150))
@@ -236,8 +236,6 @@ def _check_gmm():
         fn = partial(gmm.fit_gmm, n_components=3, n_iter=15, tol=0.0)
         case = _Case(fn)
         _compare("gmm", case, jax.jit(jax.vmap(fn)), keys, x, rtol=1e-9, atol=1e-10)
-    finally:
-        jax.config.update("jax_enable_x64", False)
 
 
 def _check_hsmm():

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import float64
 from scipy.special import logsumexp
 from scipy.stats import invwishart, matrix_normal
 
@@ -506,11 +507,8 @@ def test_segment_var2_in_float32():
     gave NaN, all four chains stuck at one score, and a Hamming error of 0.54)."""
     from jaxskill.synth import water
 
-    jax.config.update("jax_enable_x64", True)
-    try:
+    with float64():
         d = water.water_lifting_demonstrations(jax.random.key(0), 6, load=water.SEED_LOADS)
-    finally:
-        jax.config.update("jax_enable_x64", False)
     res = S.segment(jax.random.PRNGKey(1), d.observations(), S.SegmentConfig(n_chains=4, n_sweeps=40, ar_order=2),
                     lengths=d.lengths, fs=d.fs)
     assert res.A.shape[-1] == 2 * 8 + 1

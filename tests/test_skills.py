@@ -2,6 +2,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import float64
 
 from jaxskill import skills
 from jaxskill.sim.paths import waypoint_path
@@ -19,9 +20,7 @@ def _strict(x64):
 def lift():
     """The adaptive-skills paper's pipeline on the ground truth: six half-bottle demonstrations aligned by their true
     warps, the mean encoded segment by segment; and the full-bottle truth for Fig. 7(a)."""
-    prev = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    try:
+    with float64():
         demos = water.water_lifting_demonstrations(jax.random.key(0), 6, load="half")
         mean = np.asarray(demos.aligned()).mean(0)
         bounds = skills.boundaries_on_axis(demos.warps, demos.segment_boundaries())
@@ -30,8 +29,6 @@ def lift():
         full_mean = np.asarray(full.aligned()).mean(0)
         return dict(demos=demos, mean=mean, bounds=bounds, skill=skill, full_mean=full_mean,
                     repro=skills.reproduce(skill))
-    finally:
-        jax.config.update("jax_enable_x64", prev)
 
 
 def test_boundaries_on_axis_recover_the_canonical_segments(lift):

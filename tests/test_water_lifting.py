@@ -1,6 +1,7 @@
 import jax
 import numpy as np
 import pytest
+from conftest import float64
 
 from jaxskill.synth import water
 
@@ -12,12 +13,8 @@ def _strict(x64):
 
 
 def _float64(fn):
-    prev = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    try:
+    with float64():
         return fn()
-    finally:
-        jax.config.update("jax_enable_x64", prev)
 
 
 @pytest.fixture(scope="module")
@@ -280,8 +277,8 @@ def test_var2_scores_are_accurate_in_float32(seed_demos):
     with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
         exact = _float64(lambda: _collapsed_scores(seed_demos, ar_order=2))
         lags = _float64(lambda: _collapsed_scores(seed_demos, ar_order=2, difference_basis=False))
-        jax.config.update("jax_enable_x64", False)
-        single = _collapsed_scores(seed_demos, ar_order=2)
+        with float64(False):
+            single = _collapsed_scores(seed_demos, ar_order=2)
     for name, value in exact.items():
         assert abs(lags[name] - value) < 1e-6 * abs(value), name
         assert abs(single[name] - value) < 3.0, (name, single[name] - value)
