@@ -1,4 +1,4 @@
-"""The estimators shipped in checkpoints/ load and predict the impedance of a subject they never saw."""
+"""The estimators shipped in jaxskill/pinn/pretrained/ load and predict the impedance of a subject they never saw."""
 
 import jax
 import numpy as np

@@ -1,0 +1,53 @@
+"""Input checks shared by the kernels: clear errors at trace time, `eqx.error_if` under jit."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def is_concrete(x) -> bool:
+    """True when `x` holds values (not a tracer inside jit/vmap/grad)."""
+    return not isinstance(x, jax.core.Tracer)
+
+
+def as_float_array(name: str, x, *, min_ndim: int = 0) -> jax.Array:
+    """Convert to a floating JAX array, raising TypeError/ValueError that name `name`."""
+    if x is None:
+        raise TypeError(f"{name} must be an array, got None.")
+    try:
+        arr = jnp.asarray(x)
+    except TypeError as err:  # strings, objects
+        raise TypeError(f"{name} must be numeric, got {type(x).__name__}.") from err
+    if not (jnp.issubdtype(arr.dtype, jnp.floating) or jnp.issubdtype(arr.dtype, jnp.integer)):
+        raise TypeError(f"{name} must be a real numeric array, got dtype {arr.dtype}.")
+    if not jnp.issubdtype(arr.dtype, jnp.floating):
+        arr = arr.astype(jnp.result_type(float))
+    if arr.ndim < min_ndim:
+        raise ValueError(f"{name} must have at least {min_ndim} dimension(s), got shape {arr.shape}.")
+    return arr
+
+
+def check_finite(name: str, x: jax.Array, where: jax.Array | None = None) -> jax.Array:
+    """Raise ValueError (concrete) or a runtime error (traced) if `x` has NaN/inf where `where` holds."""
+    bad = ~jnp.isfinite(x)
+    if where is not None:
+        bad = bad & where
+    if is_concrete(x) and (where is None or is_concrete(where)):
+        if bool(np.any(np.asarray(bad))):
+            n = int(np.sum(np.asarray(bad)))
+            raise ValueError(f"{name} contains {n} non-finite value(s) (NaN or inf); clean or mask them.")
+        return x
+    return eqx.error_if(x, jnp.any(bad), f"{name} contains non-finite values (NaN or inf).")
+
+
+def check_choice(name: str, value, choices) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {sorted(choices)}, got {value!r}.")
+
+
+def check_positive(name: str, value: float) -> None:
+    if not np.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}.")

@@ -1,0 +1,59 @@
+"""The native ``.npz`` recording format: one compressed archive of the array fields (SI) plus a
+``__meta__`` JSON entry (protocol, the unit of each field, ``"format": "jaxskill.recording/1"``)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_write
+from .recording import _ARRAY_FIELDS, Recording, _factor, _si_unit, _to_recording, validate
+
+__all__ = ["save_npz", "load_npz"]
+
+
+def save_npz(rec: Recording, path: str | os.PathLike) -> Path:
+    """Save a recording (SI units) to ``path`` (``.npz``), atomically."""
+    validate(rec, source=str(path))
+    arrays = {k: np.asarray(getattr(rec, k)) for k in _ARRAY_FIELDS if getattr(rec, k) is not None}
+    units = {k: _si_unit(k) for k in arrays if _si_unit(k)}
+    meta = json.dumps({"protocol": rec.protocol, "units": units, "format": "jaxskill.recording/1"})
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, __meta__=np.array(meta), **arrays)
+
+    return atomic_write(path, write)
+
+
+def load_npz(path: str | os.PathLike) -> Recording:
+    """Load and validate a ``.npz`` recording; units other than SI are converted."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"recording file not found: {path}")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except Exception as err:  # zip errors, truncated files
+        raise ValueError(f"{path}: not a readable .npz recording ({err}).") from err
+    with data:
+        if "__meta__" not in data:
+            raise ValueError(f"{path}: missing '__meta__' entry; not a jaxskill recording.")
+        meta = json.loads(str(data["__meta__"]))
+        fields = {}
+        for k in data.files:
+            if k == "__meta__":
+                continue
+            if k not in _ARRAY_FIELDS:
+                raise ValueError(f"{path}: unknown field '{k}'; expected some of {list(_ARRAY_FIELDS)}.")
+            fields[k] = np.asarray(data[k])
+    for k, unit in meta.get("units", {}).items():
+        if k in fields:
+            fields[k] = fields[k] * _factor(path, k, unit)
+    for required in ("time", "position", "force"):
+        if required not in fields:
+            raise ValueError(f"{path}: required field '{required}' is missing.")
+    rec = _to_recording(fields, meta.get("protocol", ""))
+    return validate(rec, source=str(path))
