@@ -1,0 +1,41 @@
+"""The ``jaxskill`` command.
+
+Subcommands:
+    pipeline     Zhang et al. 2025 end to end on the built-in synthetic human: identification, sEMG map, band
+                 demonstration, DMP, MJX reproduction (10 lb) and generalization (20 lb: original, doubled,
+                 tuned stiffness); writes report.md, results.json and the figures
+    simulate     write a synthetic perturbation recording (.npz or .csv, and a ROS 2 bag with --bag) of the
+                 built-in or a sampled human
+    identify     identify per-axis endpoint impedance from a recording (jaxskill .npz/.csv, ROS bag, C3D, CSV
+                 export); writes per-window and per-axis CSV tables, plots and the import report
+    fit-dmp      fit a DMP to a trajectory (.csv/.npz, a ROS bag, C3D); writes .npz and the reproduction plot
+    tune         tune the elastic-band stiffness profile for a heavier band by gradient through MJX
+    train-pinn   train a TCN-PINN or TCN-MLP impedance estimator (Srivastava 2025) on windows; writes an orbax estimator
+    experiments  run the experiments/*.py scripts and collect a summary table of their results.json
+    bench        run the benchmarks/*.py scripts
+
+Run `jaxskill COMMAND --help` for a command's options.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from ..platform import use_fast_cpu_flags
+from .parser import build_parser as build_parser
+
+__all__ = ["main", "build_parser"]
+
+
+_SHARDED = {"pipeline", "tune"}  # batched MJX rollouts: one XLA:CPU device per core
+_NETWORKS_ONLY = {"train-pinn"}  # no MJX: XLA's fusion emitters stay on (faster for the TCN)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    use_fast_cpu_flags(host_devices=-1 if args.command in _SHARDED else None, mjx=args.command not in _NETWORKS_ONLY)
+    try:
+        return args.func(args)
+    except (ValueError, TypeError, FileNotFoundError, IsADirectoryError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2

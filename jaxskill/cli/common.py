@@ -1,0 +1,63 @@
+"""What several commands share: the import flags turned into :class:`jaxskill.io.ImportOptions` (``KEY=VALUE,...``
+lists where ``+`` joins several sources, or a JSON object or file), and the default output paths
+(``RECORDING.identify`` or ``TRAJECTORY.dmp.npz`` beside the input, ``runs/<timestamp>``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def _kv_list(text: str, what: str) -> dict:
+    """``a=b,c=d+e`` (or a JSON object, or a .json file) -> dict; ``+`` joins several sources."""
+    import json
+
+    text = text.strip()
+    if text.endswith(".json") and Path(text).exists():
+        text = Path(text).read_text()
+    if text.startswith("{"):
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise ValueError(f"--{what}: not a JSON object ({err}).") from None
+        if not isinstance(d, dict):
+            raise ValueError(f"--{what}: expected a JSON object, got {type(d).__name__}.")
+        return d
+    out = {}
+    for item in [x for x in text.split(",") if x.strip()]:
+        if "=" not in item:
+            raise ValueError(f"--{what}: expected KEY=VALUE entries separated by commas, got {item!r}.")
+        k, v = item.split("=", 1)
+        k, v = k.strip(), v.strip()
+        if not k or not v:
+            raise ValueError(f"--{what}: empty key or value in {item!r}.")
+        out[k] = [p.strip() for p in v.split("+")] if "+" in v else v
+    return out
+
+
+def _import_options(args):
+    """The :class:`jaxskill.io.ImportOptions` of the import flags (see parser._IMPORT_HELP)."""
+    from jaxskill import io
+
+    offsets = {}
+    for k, v in (_kv_list(args.offsets, "offsets") if args.offsets else {}).items():
+        try:
+            offsets[k] = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"--offsets: {k}={v!r} is not a number of seconds.") from None
+    return io.ImportOptions(sources=_kv_list(args.map, "map") if args.map else None, offsets=offsets or None,
+                            units=_kv_list(args.units, "units") if args.units else None, fs=args.fs,
+                            on_nan=args.on_nan, protocol=getattr(args, "protocol", None) or "",
+                            events=getattr(args, "events", None))
+
+
+def _default_out(path, tag):
+    path = Path(path)
+    base = path.parent if path.is_file() and path.suffix.lower() in (".mcap", ".db3") else path
+    return base.with_name(base.name.split(".")[0] + tag) if base.suffix else base.with_name(base.name + tag)
+
+
+def _timestamped_out(out):
+    import time
+
+    return Path(out) if out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")

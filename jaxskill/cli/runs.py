@@ -1,0 +1,110 @@
+"""The commands that run whole jobs: ``pipeline`` (:mod:`jaxskill.pipeline` end to end), and ``experiments`` and
+``bench``, which run the scripts in ``experiments/`` and ``benchmarks/`` of a source checkout one after another
+(``experiments`` also writes summary.md and summary.json from their results.json).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import _timestamped_out
+
+
+def _pipeline(args) -> int:
+    from jaxskill import pipeline
+
+    out = _timestamped_out(args.out)
+    print(f"jaxskill pipeline: seed {args.seed}, generalization band {args.band:g} lb"
+          f"{', quick sizes' if args.quick else ''} -> {out}", flush=True)
+    res = pipeline.run(out, seed=args.seed, band_lb=args.band, quick=args.quick)
+    print("\n".join(pipeline.summary_lines(res)))
+    print(f"report: {out / 'report.html'} (and report.md); results: {out / 'results.json'}")
+    return 0
+
+
+_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _scripts(folder, only):
+    d = _ROOT / folder
+    found = sorted(p for p in d.glob("*.py") if not p.name.startswith("_")) if d.is_dir() else []
+    if not found:
+        raise FileNotFoundError(f"no {folder}/*.py scripts found under {_ROOT} (run from a source checkout).")
+    if only:
+        names = {p.stem: p for p in found}
+        bad = [n for n in only if n not in names]
+        if bad:
+            raise ValueError(f"unknown {folder} script(s) {bad}; available: {sorted(names)}.")
+        found = [names[n] for n in only]
+    return found
+
+
+def _run_script(cmd) -> tuple[int, float]:
+    import os
+    import subprocess
+    import time
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    t0 = time.perf_counter()
+    rc = subprocess.call(cmd, cwd=_ROOT, env=env)
+    return rc, time.perf_counter() - t0
+
+
+def _leaves(d, prefix=""):
+    """Numeric scalar leaves of a results dict, depth-first (for the summary table)."""
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _leaves(v, f"{prefix}{k}.")
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            yield f"{prefix}{k}", v
+
+
+def _experiments(args) -> int:
+    import json
+
+    from jaxskill import io
+
+    out = Path(args.out)
+    rows = []
+    for script in _scripts("experiments", args.only):
+        dest = out / script.stem
+        cmd = [sys.executable, str(script), "--out", str(dest)] + (["--quick"] if args.quick else [])
+        print(f"== {script.stem}: {' '.join(cmd[1:])}", flush=True)
+        rc, secs = _run_script(cmd)
+        res_file = dest / "results.json"
+        summary = {}
+        if rc == 0 and res_file.exists():
+            try:
+                summary = dict(list(_leaves(json.loads(res_file.read_text())))[: args.fields])
+            except (ValueError, AttributeError) as err:
+                summary = {"unreadable results.json": str(err)}
+        rows.append({"experiment": script.stem, "rc": rc, "seconds": round(secs, 1),
+                     "results": str(res_file) if res_file.exists() else None, "summary": summary})
+    lines = ["| experiment | status | wall s | results.json | first numeric results |", "|---|---|---|---|---|"]
+    for r in rows:
+        first = "; ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in r["summary"].items())
+        status = "ok" if r["rc"] == 0 else f"failed (rc {r['rc']})"
+        lines.append(f"| {r['experiment']} | {status} | "
+                     f"{r['seconds']:.0f} | {r['results'] or '-'} | {first} |")
+    table = "\n".join(lines)
+    io.atomic_write(out / "summary.md", lambda tmp: Path(tmp).write_text(table + "\n"))
+    io.atomic_write(out / "summary.json", lambda tmp: Path(tmp).write_text(json.dumps(rows, indent=2)))
+    print(table)
+    print(f"wrote {out / 'summary.md'} and {out / 'summary.json'}")
+    return 0 if all(r["rc"] == 0 for r in rows) else 1
+
+
+def _bench(args) -> int:
+    rows = []
+    extra = list(args.extra)[1:] if list(args.extra)[:1] == ["--"] else list(args.extra)
+    for script in _scripts("benchmarks", args.only):
+        print(f"== {script.stem} {' '.join(extra)}", flush=True)
+        rc, secs = _run_script([sys.executable, str(script)] + extra)
+        rows.append((script.stem, rc, secs))
+    print(f"{'benchmark':<18}{'status':>10}{'wall s':>8}")
+    for name, rc, secs in rows:
+        status = "ok" if rc == 0 else f"rc {rc}"
+        print(f"{name:<18}{status:>10}{secs:>8.0f}")
+    return 0 if all(rc == 0 for _, rc, _ in rows) else 1
