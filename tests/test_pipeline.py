@@ -122,6 +122,31 @@ def test_experiments_and_bench_unknown_names(capsys):
     assert "unknown benchmarks script" in capsys.readouterr().err
 
 
+def test_experiments_and_bench_are_found_in_the_source_checkout():
+    from jaxskill.cli import runs
+
+    root = Path(__file__).resolve().parents[1]
+    assert runs._checkout("experiments") == root / "experiments"
+    assert runs._checkout("benchmarks") == root / "benchmarks"
+
+
+@pytest.mark.parametrize("command, folder", [("experiments", "experiments"), ("bench", "benchmarks")])
+def test_experiments_and_bench_outside_a_source_checkout(command, folder, tmp_path, monkeypatch, capsys):
+    """Installed from a wheel, the package's parent (site-packages) has no pyproject.toml, experiments/ or
+    benchmarks/: one clear line and exit 2, nothing run."""
+    from jaxskill.cli import runs
+
+    (tmp_path / "jaxskill").mkdir()
+    monkeypatch.setattr(runs, "_ROOT", tmp_path)
+    assert cli.main([command]) == 2
+    assert capsys.readouterr().err == (
+        f"error: 'jaxskill {command}' runs the scripts in {folder}/ of a source checkout (git clone the jaxskill "
+        f"repository and run it there); this installation has none.\n")
+    (tmp_path / folder).mkdir()  # the folder alone (no pyproject.toml) is not a checkout either
+    assert cli.main([command]) == 2
+    assert "this installation has none" in capsys.readouterr().err
+
+
 def test_pipeline_bad_band(tmp_path, capsys):
     assert cli.main(["pipeline", "--band", "-5", "--out", str(tmp_path / "p")]) == 2
     assert "--band must be a positive" in capsys.readouterr().err

@@ -1,6 +1,8 @@
 """The commands that run whole jobs: ``pipeline`` (:mod:`jaxskill.pipeline` end to end), and ``experiments`` and
-``bench``, which run the scripts in ``experiments/`` and ``benchmarks/`` of a source checkout one after another
-(``experiments`` also writes summary.md and summary.json from their results.json).
+``bench``, which run the scripts in ``experiments/`` and ``benchmarks/`` one after another (``experiments`` also
+writes summary.md and summary.json from their results.json). Those folders exist only in a source checkout: they
+are looked for in the parent of the package directory, and only where it holds ``pyproject.toml``; from an
+installed wheel both commands exit 2 saying so.
 """
 
 from __future__ import annotations
@@ -23,12 +25,24 @@ def _pipeline(args) -> int:
     return 0
 
 
+# the source checkout this package runs from: the folder above the package directory (see _checkout)
 _ROOT = Path(__file__).resolve().parents[2]
+_COMMAND = {"experiments": "experiments", "benchmarks": "bench"}
+
+
+def _checkout(folder) -> Path:
+    """``folder`` (``experiments`` or ``benchmarks``) of the source checkout: ``_ROOT / folder`` where ``_ROOT``
+    holds ``pyproject.toml`` and that folder. An installed package has neither: a FileNotFoundError saying so."""
+    d = _ROOT / folder
+    if not ((_ROOT / "pyproject.toml").is_file() and d.is_dir()):
+        raise FileNotFoundError(f"'jaxskill {_COMMAND[folder]}' runs the scripts in {folder}/ of a source checkout "
+                                f"(git clone the jaxskill repository and run it there); this installation has none.")
+    return d
 
 
 def _scripts(folder, only):
-    d = _ROOT / folder
-    found = sorted(p for p in d.glob("*.py") if not p.name.startswith("_")) if d.is_dir() else []
+    d = _checkout(folder)
+    found = sorted(p for p in d.glob("*.py") if not p.name.startswith("_"))
     if not found:
         raise FileNotFoundError(f"no {folder}/*.py scripts found under {_ROOT} (run from a source checkout).")
     if only:
