@@ -76,7 +76,7 @@ def test_fit_dmp_npz_arrays(tmp_path):
     ("missing", "not found"),
     ("channels", "missing channel"),
     ("format", "unknown trajectory format"),
-    ("no-time", "pass --dt"),
+    ("no-time", "--dt on the command line"),
     ("text", "non-numeric"),
     ("bad-npz", "not a readable .npz"),
 ])

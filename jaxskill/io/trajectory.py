@@ -127,7 +127,8 @@ def _read_arrays(path: Path, channels, dt) -> tuple[np.ndarray, float, list[str]
         raise ValueError(f"{path}: channels {channels} contain non-finite values.")
     if dt is None:
         if t is None:
-            raise ValueError(f"{path}: no time column or array; pass dt.")
+            raise ValueError(f"{path}: no time column or array; pass the sample period (dt, or --dt on the command "
+                             "line).")
         step = np.diff(np.asarray(t, float))
         if np.any(step <= 0) or np.ptp(step) > 1e-3 * np.mean(step):
             raise ValueError(f"{path}: time must be strictly increasing and uniformly sampled.")
