@@ -472,7 +472,8 @@ def load_pretrained(name: str = "tcn_pinn", *, directory=None):
     """The estimator shipped with the project: ``(model, state, norm, metadata)`` (as :func:`load_estimator`).
 
     ``name``: a folder of ``jaxskill/pinn/pretrained/``, installed with the package (``"tcn_pinn"``: TCN-PINN,
-    lambda = 0.4, trained on the true parameters of static + dynamic windows of the synthetic population; its metadata records the
+    lambda = 0.4, trained on the true parameters of static + dynamic windows of the synthetic population; its metadata
+    records the
     training set and its held-out-subject metrics; ``"tcn_pinn_row"``: the same with the row form of eq. 8,
     ``TrainConfig(physics="row")``, which transfers better to new subjects); ``directory``: load from there
     instead.
