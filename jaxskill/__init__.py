@@ -10,7 +10,8 @@ The public modules, by what they do:
   EM, GMR), :mod:`jaxskill.hsmm` (HSMM with Gaussian durations, HSMM-GMR), :mod:`jaxskill.segment`
   (BP-AR-HMM segmentation), :mod:`jaxskill.align` (DTW, soft-DTW, DTW barycenters, generalized time
   warping), :mod:`jaxskill.skills` (segment-wise DMPs);
-* the robot: :mod:`jaxskill.control` (admittance, joint and Cartesian impedance, IK), :mod:`jaxskill.sim`
+* the robot: :mod:`jaxskill.paths` (minimum-jerk reference paths), :mod:`jaxskill.control` (admittance, joint and
+Cartesian impedance, IK), :mod:`jaxskill.sim`
   (the arms and tasks in MuJoCo MJX), :mod:`jaxskill.tune` (stiffness and admittance gains tuned by gradient
   through MJX rollouts);
 * the synthetic world with ground truth: :mod:`jaxskill.synth` (human population, perturbation trials,
@@ -27,8 +28,8 @@ The public modules, by what they do:
 import importlib
 
 # imported with ``import jaxskill``
-_EAGER = ("align", "control", "dmp", "gmm", "hsmm", "identify", "io", "platform", "render", "report", "scale",
-          "segment", "signals", "skills", "synth")
+_EAGER = ("align", "control", "dmp", "gmm", "hsmm", "identify", "io", "paths", "platform", "render", "report",
+          "scale", "segment", "signals", "skills", "synth")
 # imported on first use (MuJoCo MJX, orbax and matplotlib take seconds to load)
 _ON_DEMAND = ("checkpoint", "pinn", "pipeline", "plot", "sim", "tune")
 __all__ = sorted(_EAGER + _ON_DEMAND)

@@ -86,3 +86,16 @@ def test_the_product_cites_papers_not_private_file_names():
     hits = [f"{p.relative_to(ROOT)}:{i}" for p in files for i, line in enumerate(p.read_text().splitlines(), 1)
             if pattern.search(line)]
     assert not hits, hits
+
+
+def test_import_starts_no_jax_backend_and_loads_no_mjx():
+    """``import jaxskill`` leaves XLA unstarted (so a script can still set its flags, as the CLI and the tests do)
+    and does not load MuJoCo MJX (imported on first use)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, jaxskill; from jax._src import xla_bridge as xb; "
+            "print(bool(xb._backends), 'mujoco.mjx' in sys.modules, 'orbax.checkpoint' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["False", "False", "False"], out.stdout

@@ -5,7 +5,7 @@ import pytest
 from conftest import float64
 
 from jaxskill import skills
-from jaxskill.sim.paths import waypoint_path
+from jaxskill.paths import waypoint_path
 from jaxskill.synth import water
 
 

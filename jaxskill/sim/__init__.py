@@ -4,8 +4,8 @@
 (loading, observation, the step1/step2 control step as one ``lax.scan``, IK), :mod:`~jaxskill.sim.servo`
 (the inner position loop of a position-commanded arm), and one module per task:
 :mod:`~jaxskill.sim.band` (Zhang et al. 2025, admittance), :mod:`~jaxskill.sim.pushing` (the multimodal HSMM
-paper, joint impedance) and :mod:`~jaxskill.sim.lifting` (the adaptive-skills paper); reference paths through
-waypoints in :mod:`~jaxskill.sim.paths`. The perturbation rig, where a synthetic human's hand is coupled to the
+paper, joint impedance) and :mod:`~jaxskill.sim.lifting` (the adaptive-skills paper). Reference paths through
+waypoints are in :mod:`jaxskill.paths`. The perturbation rig, where a synthetic human's hand is coupled to the
 arm, belongs to the synthetic world (:mod:`jaxskill.synth.rig`).
 
 On the CPU, MJX needs XLA's ``--xla_cpu_use_fusion_emitters=false`` (set by
@@ -26,7 +26,6 @@ from . import arms as arms
 from . import band as band
 from . import engine as engine
 from . import lifting as lifting
-from . import paths as paths
 from . import pushing as pushing
 from . import servo as servo
 from .engine import Arm as Arm

@@ -36,8 +36,8 @@ from mujoco import mjx
 
 from .. import control, dmp
 from .._checks import as_float_array, check_finite, is_concrete
+from ..paths import waypoint_path
 from . import arms, engine, servo
-from .paths import waypoint_path
 
 LBF = 4.4482216  # N per pound-force
 ROBOT_GAIN = 2.0  # the robot's stiffness is twice the human's (Zhang et al. 2025, section 3.2)
@@ -175,7 +175,7 @@ def rollout(arm: engine.Arm, model: mjx.Model, d0: mjx.Data, path, stiffness, *,
     stiffness = check_finite("stiffness", stiffness)
     if is_concrete(stiffness) and bool(jnp.any(stiffness < 0)):
         raise ValueError(f"stiffness must be >= 0 N/m everywhere, got a minimum of {float(jnp.min(stiffness))}.")
-    gains = servo.UR5_GAINS if gains is None else gains
+    gains = servo.gains_for("ur5") if gains is None else gains
     dt = float(arm.native.opt.timestep)
     vel = jnp.gradient(path, dt, axis=0)
     damping = jax.vmap(control.admittance_damping, (0, None, None))(stiffness, damping_ratio, mass)

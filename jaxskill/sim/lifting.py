@@ -29,8 +29,8 @@ from mujoco import mjx
 
 from .. import control
 from .._checks import as_float_array, check_finite
+from ..paths import waypoint_path
 from . import arms, engine
-from .paths import waypoint_path
 
 BOTTLE_MASS = 0.05  # kg, empty 0.5 L bottle
 WATER = 0.5  # kg, a full bottle's water

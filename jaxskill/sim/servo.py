@@ -27,12 +27,11 @@ class ServoGains(eqx.Module):
     damping: float = eqx.field(static=True, default=1e-3)
 
 
-# Stiff enough that the position error under a 100 N load stays sub-millimetre; stable at 2 ms.
-UR5_GAINS = ServoGains(kp=jnp.array([4000.0, 4000.0, 3000.0, 400.0, 400.0, 150.0]),
-                       kv=jnp.array([120.0, 120.0, 90.0, 12.0, 12.0, 4.0]))
-IIWA7_GAINS = ServoGains(kp=jnp.array([3000.0, 3000.0, 2000.0, 2000.0, 500.0, 300.0, 150.0]),
-                         kv=jnp.array([90.0, 90.0, 60.0, 60.0, 15.0, 9.0, 4.0]))
-GAINS = {"ur5": UR5_GAINS, "iiwa7": IIWA7_GAINS}
+# (kp, kv) per shipped arm: stiff enough that the position error under a 100 N load stays sub-millimetre;
+# stable at 2 ms. Plain tuples: a JAX array made at import would start JAX's backend before the caller's
+# XLA flags are set.
+GAINS = {"ur5": ((4000.0, 4000.0, 3000.0, 400.0, 400.0, 150.0), (120.0, 120.0, 90.0, 12.0, 12.0, 4.0)),
+         "iiwa7": ((3000.0, 3000.0, 2000.0, 2000.0, 500.0, 300.0, 150.0), (90.0, 90.0, 60.0, 60.0, 15.0, 9.0, 4.0))}
 
 
 def reference_rate(obs: Observation, x_cmd, v_cmd, rot_des, gains: ServoGains) -> Float[Array, " n"]:
@@ -49,9 +48,11 @@ def torque(obs: Observation, q_ref, qd_ref, gains: ServoGains) -> Float[Array, "
 
 
 def gains_for(arm_name: str) -> ServoGains:
+    """The servo gains of a shipped arm (``"ur5"``, ``"iiwa7"``)."""
     if arm_name not in GAINS:
         raise ValueError(f"arm_name must be one of {sorted(GAINS)}, got {arm_name!r}.")
-    return GAINS[arm_name]
+    kp, kv = GAINS[arm_name]
+    return ServoGains(kp=jnp.array(kp), kv=jnp.array(kv))
 
 
-__all__ = ["ServoGains", "UR5_GAINS", "IIWA7_GAINS", "reference_rate", "torque", "gains_for"]
+__all__ = ["ServoGains", "GAINS", "reference_rate", "torque", "gains_for"]

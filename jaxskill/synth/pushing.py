@@ -17,7 +17,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from .. import signals
-from ..sim.paths import minimum_jerk
+from ..paths import minimum_jerk
 from . import human
 
 __all__ = ["Demonstrations", "pushing_demonstrations"]
