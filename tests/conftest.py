@@ -1,12 +1,28 @@
 import contextlib
+import os
+from pathlib import Path
 
 from jaxskill.platform import use_fast_cpu_flags
 
+# The suite is compile-bound: ~70 % of its CPU time is XLA:CPU compiling small programs, and LLVM's
+# optimization passes are about half of that. At -O0 the compiled code runs slower, which the tests' small
+# sizes barely feel (the fast suite's CPU time fell by a quarter). A user's own setting wins.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
 use_fast_cpu_flags()
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+
+# One persistent compilation cache for the test processes (both xdist workers, the CLI subprocesses, the fast
+# and the slow suite): a program compiled once is loaded, not compiled again. JAX_COMPILATION_CACHE_DIR moves
+# it; an empty value turns it off.
+_CACHE = os.environ.get("JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".cache" / "jax"))
+if _CACHE:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE  # inherited by the subprocesses the tests start
+    jax.config.update("jax_compilation_cache_dir", _CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 
 
 @pytest.hookimpl(tryfirst=True)  # before pytest-xdist turns the groups into its scheduling scopes
