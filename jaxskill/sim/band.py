@@ -138,6 +138,7 @@ class BandRollout(eqx.Module):
     success: Array
 
 
+@eqx.filter_jit
 def initial_state(arm: engine.Arm, path) -> mjx.Data:
     """The arm at rest with the tool on the first point of ``path`` (home orientation)."""
     ik = engine.inverse_kinematics(arm, path[0])

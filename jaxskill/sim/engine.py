@@ -229,6 +229,7 @@ def native_step(native: mujoco.MjModel, data: mujoco.MjData, policy_np) -> None:
     mujoco.mj_step2(native, data)
 
 
+@eqx.filter_jit
 def forward_kinematics(arm: Arm, q, model: mjx.Model | None = None):
     """Position (3,) and rotation (3, 3) of the ``ee`` site at arm joint angles ``q (n_arm,)``."""
     model = arm.model if model is None else model
@@ -238,6 +239,7 @@ def forward_kinematics(arm: Arm, q, model: mjx.Model | None = None):
     return d.site_xpos[arm.ee_site], d.site_xmat[arm.ee_site].reshape(3, 3)
 
 
+@eqx.filter_jit
 def inverse_kinematics(arm: Arm, pos, rot=None, q0=None, *, n_iter: int = 60, tol: float = 1e-4,
                        damping: float = 1e-4, model: mjx.Model | None = None) -> control.IKResult:
     """Joint angles that put the ``ee`` site at ``pos (3,)`` with orientation ``rot (3, 3)`` (default:
@@ -274,6 +276,7 @@ def inverse_kinematics(arm: Arm, pos, rot=None, q0=None, *, n_iter: int = 60, to
     return control.IKResult(q=q, error=err, converged=err <= tol)
 
 
+@eqx.filter_jit
 def ik_path(arm: Arm, path, rot=None, *, every: int = 5, model: mjx.Model | None = None):
     """Joint angles ``(T, n_arm)`` along a tool path ``(T, 3)`` (orientation ``rot``, default home) by
     warm-started IK on every ``every``-th sample, linearly interpolated between; also returns whether
