@@ -41,8 +41,12 @@ bench: $(BENCH_STAMP)
 experiments: $(STAMP)
 	$(VENV)/bin/jaxskill experiments --out runs/experiments
 
+# pyright: the files and settings are [tool.pyright] in pyproject.toml. The PyPI wheel bundles pyright's
+# JavaScript and runs it on the machine's node (nodeenv would download one: no network then); the
+# environment variable stops its check of PyPI for a newer wrapper.
 lint: $(STAMP)
 	$(VENV)/bin/ruff check jaxskill tests experiments benchmarks
+	PYRIGHT_PYTHON_IGNORE_WARNINGS=1 $(VENV)/bin/pyright
 
 clean:
 	rm -rf $(VENV) .pytest_cache runs
