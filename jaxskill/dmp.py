@@ -341,11 +341,17 @@ def save(dmp: DMP, path, **extra) -> None:
     clash = set(extra) & set(arrays)
     if clash:
         raise ValueError(f"extra entries {sorted(clash)} would overwrite the DMP's own fields.")
+    # numpy.savez(file, *args, allow_pickle=True, **kwds) takes these names as its own arguments: an entry
+    # called allow_pickle would be dropped without a word, one called file would fail inside numpy
+    reserved = set(extra) & {"file", "allow_pickle"}
+    if reserved:
+        raise ValueError(f"extra entries cannot be named {sorted(reserved)} (numpy.savez's own arguments).")
     arrays.update({k: np.asarray(v) for k, v in extra.items()})
 
     def write(tmp):
         with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+            # no key is allow_pickle (checked above); numpy's stub matches **arrays against it
+            np.savez(fh, **arrays)  # pyright: ignore[reportArgumentType]
         os.chmod(tmp, 0o644)
 
     atomic_write(path, write)

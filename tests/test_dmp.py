@@ -126,3 +126,17 @@ def test_batched_fit_equals_one_by_one(x64):
         one = dmp.fit(ys[i], DT, n_basis=30, formulation="ijspeert")
         np.testing.assert_allclose(batch.weights[i], one.weights, rtol=1e-8, atol=1e-8)
         np.testing.assert_allclose(xs[:, i], dmp.rollout(one, 151, DT)[0], rtol=1e-9, atol=1e-12)
+
+
+def test_save_keeps_extra_entries_and_refuses_numpys_argument_names(tmp_path):
+    """``numpy.savez(file, *args, allow_pickle=..., **kwds)``: an extra entry called ``allow_pickle`` was
+    dropped without a word, one called ``file`` failed inside numpy; both are refused by name now."""
+    model = dmp.fit(jnp.asarray(_demo(T=51, D=2)), DT, n_basis=10)
+    dmp.save(model, tmp_path / "m.npz", channels=np.array(["x", "y"]), dt=DT)
+    back, extra = dmp.load(tmp_path / "m.npz")
+    assert sorted(extra) == ["channels", "dt"] and list(extra["channels"]) == ["x", "y"]
+    np.testing.assert_array_equal(back.weights, model.weights)
+    for name in ("allow_pickle", "file"):
+        with pytest.raises(ValueError, match=f"cannot be named \\['{name}'\\]"):
+            dmp.save(model, tmp_path / f"{name}.npz", **{name: np.ones(2)})
+        assert not (tmp_path / f"{name}.npz").exists()
