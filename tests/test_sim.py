@@ -9,6 +9,7 @@ import pytest
 from mujoco import mjx
 
 from jaxskill import dmp, identify, signals
+from jaxskill.io import Recording
 from jaxskill.sim import arms, band, engine, lifting, pushing
 from jaxskill.synth import band as band_demo
 from jaxskill.synth import human, perturb, rig
@@ -253,6 +254,14 @@ def test_rig_position_protocol_identifies_the_coupled_human(subject):
     assert np.all(np.asarray(res.count) >= 4)
     np.testing.assert_allclose(res.K, k_true, rtol=0.05)
     np.testing.assert_allclose(res.B, b_true, rtol=0.10)
+
+
+def test_rig_expected_impedance_needs_the_true_impedance():
+    """A recording without truth_M/B/K (a real one) is a clear error, not a failure inside jnp.diagonal."""
+    t = jnp.arange(10) * 1e-3
+    rec = Recording(time=t, position=jnp.zeros((10, 3)), force=jnp.zeros((10, 3)), fs=1000.0, protocol="sin2")
+    with pytest.raises(ValueError, match="no true impedance"):
+        rig.expected_impedance(rec)
 
 
 # ~50 s: slow suite; identify_coupled is checked in test_identify, the rig by the position protocol above

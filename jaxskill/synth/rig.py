@@ -85,8 +85,8 @@ def simulate_trial(key, subject: human.HumanArm, q, cocontraction, schedule: Sch
     if schedule.fs != 1000.0:
         raise ValueError(f"schedule.fs must be 1000.0 Hz (the rig's step), got {schedule.fs}.")
     imp = human.endpoint_impedance(subject, jnp.asarray(q), cocontraction)
-    m_h = float(np.mean(np.diag(np.asarray(imp.M)))) if rig is None else None
-    rig = build(protocol, m_h) if rig is None else rig
+    if rig is None:
+        rig = build(protocol, float(np.mean(np.diag(np.asarray(imp.M)))))
     model = rig.model
     n_arm = rig.n_arm
     hand = slice(n_arm, n_arm + 3)
@@ -144,6 +144,9 @@ def simulate_trial(key, subject: human.HumanArm, q, cocontraction, schedule: Sch
 def expected_impedance(rec: Recording) -> tuple[Float[Array, "3"], Float[Array, "3"], Float[Array, "3"]]:
     """What a per-axis fit should find on the rig: the diagonal (position protocol) or the directional
     impedance (force protocol), each ``(3,)`` as ``(M, B, K)``."""
+    if rec.truth_M is None or rec.truth_B is None or rec.truth_K is None:
+        raise ValueError("rec has no true impedance (truth_M, truth_B, truth_K); expected_impedance needs a "
+                         "recording of simulate_trial.")
     imp = human.Impedance(rec.truth_M, rec.truth_B, rec.truth_K)
     if rec.protocol == "sin2":
         return tuple(jnp.diagonal(x) for x in (imp.M, imp.B, imp.K))
