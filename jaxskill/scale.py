@@ -47,9 +47,10 @@ and gets global arrays back (``jax.experimental.multihost_utils.process_allgathe
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable, Sequence
 
 import jax
+import jax.core
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding
@@ -169,9 +170,14 @@ def replicate(tree, mesh: Mesh | None = None):
     return jax.tree.unflatten(treedef, placed)
 
 
-def _normalize_axes(in_axes, n_args: int | None):
-    if isinstance(in_axes, (int, type(None))):
-        return None if n_args is None else (in_axes,) * n_args
+# 0 or None for every positional argument, or one of them per argument
+InAxes = int | Sequence[int | None] | None
+
+
+def _normalize_axes(in_axes: InAxes, n_args: int) -> tuple[int | None, ...]:
+    """One entry per argument: a single 0 or None repeated ``n_args`` times, or the checked tuple."""
+    if in_axes is None or isinstance(in_axes, int):
+        return (in_axes,) * n_args
     in_axes = tuple(in_axes)
     if any(ax not in (0, None) for ax in in_axes):
         raise ValueError(f"in_axes entries must be 0 or None (0: batched, None: shared), got {in_axes}.")
@@ -181,13 +187,13 @@ def _normalize_axes(in_axes, n_args: int | None):
 class Sharded:
     """``fn`` vmapped over the batch axis and split over a mesh; see :func:`sharded`."""
 
-    def __init__(self, fn: Callable, in_axes=0, *, mesh: Mesh | None = None, batched: bool = False,
+    def __init__(self, fn: Callable, in_axes: InAxes = 0, *, mesh: Mesh | None = None, batched: bool = False,
                  strip: bool = True):
         if not callable(fn):
             raise TypeError(f"fn must be callable, got {type(fn).__name__}.")
         if in_axes not in (0, None) and not isinstance(in_axes, (tuple, list)):
             raise ValueError(f"in_axes must be 0, None or a tuple of them (one per argument), got {in_axes!r}.")
-        _normalize_axes(in_axes, None)
+        _normalize_axes(in_axes, 0)  # checks a tuple's entries
         self.fn, self.in_axes, self.mesh, self.batched, self.strip = fn, in_axes, _mesh(mesh), batched, strip
         self._compiled: dict = {}
 
@@ -204,7 +210,7 @@ class Sharded:
         self._compiled[axes] = entry
         return entry
 
-    def padded(self, *args):
+    def padded(self, *args) -> tuple[Any, int]:
         """``(results, n)``: the results of the padded batch, still split over the mesh, and the true
         batch size ``n`` (the first ``n`` rows are the answer)."""
         axes = _normalize_axes(self.in_axes, len(args))
@@ -224,12 +230,12 @@ class Sharded:
         return jitted(*(_put(a, NamedSharding(self.mesh, P(AXIS) if ax == 0 else P()))
                         for a, ax in zip(args, axes))), n
 
-    def __call__(self, *args):
+    def __call__(self, *args) -> Any:
         out, n = self.padded(*args)
         return unpad(out, n) if self.strip else (out, n)
 
 
-def sharded(fn: Callable, in_axes=0, *, mesh: Mesh | None = None, batched: bool = False,
+def sharded(fn: Callable, in_axes: InAxes = 0, *, mesh: Mesh | None = None, batched: bool = False,
             strip: bool = True) -> Sharded:
     """``fn`` run over a batch split across ``mesh`` (default: every device): compile once, call often.
 
@@ -251,7 +257,7 @@ def sharded(fn: Callable, in_axes=0, *, mesh: Mesh | None = None, batched: bool 
     return Sharded(fn, in_axes, mesh=mesh, batched=batched, strip=strip)
 
 
-def map(fn: Callable, *args, in_axes=0, mesh: Mesh | None = None, batched: bool = False, strip: bool = True):  # noqa: A001
+def map(fn: Callable, *args, in_axes: InAxes = 0, mesh: Mesh | None = None, batched: bool = False, strip: bool = True):  # noqa: A001
     """``sharded(fn, in_axes, mesh=mesh, batched=batched, strip=strip)(*args)`` (compiles on every new
     ``fn``; keep a :func:`sharded` callable for repeated calls)."""
     return sharded(fn, in_axes, mesh=mesh, batched=batched, strip=strip)(*args)

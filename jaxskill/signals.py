@@ -15,6 +15,7 @@ scipy (a design-time constant); the filtering itself is `lax.scan`, jit-able and
 from __future__ import annotations
 
 import math
+from typing import Literal, cast, overload
 
 import jax
 import jax.numpy as jnp
@@ -80,7 +81,7 @@ def butter(order: int, cutoff, fs: float, btype: str = "lowpass") -> np.ndarray:
         raise ValueError(f"cutoff must lie strictly between 0 and fs/2 = {fs / 2} Hz, got {cutoff!r}.")
     if want == 2 and edges[0] >= edges[1]:
         raise ValueError(f"cutoff (low, high) must have low < high, got {cutoff!r}.")
-    return sps.butter(order, edges if want == 2 else edges[0], btype=btype, fs=fs, output="sos")
+    return cast(np.ndarray, sps.butter(order, edges if want == 2 else edges[0], btype=btype, fs=fs, output="sos"))
 
 
 def notch(freq: float, fs: float, quality: float = 30.0) -> np.ndarray:
@@ -148,7 +149,22 @@ def _sosfilt_time_first(sos: jax.Array, x: jax.Array, zi: jax.Array) -> tuple[ja
     return y, zf
 
 
-def sosfilt(sos, x, *, axis: int | None = None, zi=None, return_state: bool = False):
+@overload
+def sosfilt(sos, x, *, axis: int | None = None, zi=None, return_state: Literal[False] = False) -> jax.Array: ...
+
+
+@overload
+def sosfilt(sos, x, *, axis: int | None = None, zi=None,
+            return_state: Literal[True]) -> tuple[jax.Array, jax.Array]: ...
+
+
+@overload
+def sosfilt(sos, x, *, axis: int | None = None, zi=None,
+            return_state: bool) -> jax.Array | tuple[jax.Array, jax.Array]: ...
+
+
+def sosfilt(sos, x, *, axis: int | None = None, zi=None,
+            return_state: bool = False) -> jax.Array | tuple[jax.Array, jax.Array]:
     """Causal IIR filtering with cascaded second-order sections (transposed direct form II).
 
     Matches ``scipy.signal.sosfilt`` sample by sample.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from .clock import _assemble, _check_exists, _Stream
@@ -14,8 +16,9 @@ __all__ = ["from_c3d"]
 _C3D_ROLES = ("position", "force", "emg")
 
 
-def from_c3d(path, *, marker: str | None = None, emg: list[str] | None = None, force: list[str] | None = None,
-             options: ImportOptions | None = None, **overrides) -> tuple[Recording, ImportReport]:
+def from_c3d(path, *, marker: str | None = None, emg: Sequence[str] | None = None,
+             force: Sequence[str] | None = None, options: ImportOptions | None = None,
+             **overrides) -> tuple[Recording, ImportReport]:
     """Read a C3D file (motion capture + analog channels) with ``ezc3d``.
 
     Args:

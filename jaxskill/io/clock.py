@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -120,7 +121,7 @@ def _clean(s: _Stream, gap_factor: float, on_nan: str, where: str) -> _Stream:
     return _Stream(info, t, v)
 
 
-def _correct(streams: dict[str, _Stream], offsets: dict[str, float] | None) -> dict[str, _Stream]:
+def _correct(streams: dict[str, _Stream], offsets: Mapping[str, float] | None) -> dict[str, _Stream]:
     """Subtract each known clock offset (s, by stream name) from that stream's stamps."""
     out = dict(streams)
     for k, d in (offsets or {}).items():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -14,7 +15,7 @@ from .recording import UNITS, Recording
 __all__ = ["from_csv"]
 
 
-def from_csv(path, columns: dict | None = None, options: ImportOptions | None = None,
+def from_csv(path, columns: Mapping | None = None, options: ImportOptions | None = None,
              **overrides) -> tuple[Recording, ImportReport]:
     """Read a CSV export (EMG systems, F/T loggers, motion capture) through a small column map.
 

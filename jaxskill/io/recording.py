@@ -9,6 +9,8 @@ is in SI units; :data:`UNITS` lists the units the file formats accept and their 
 
 from __future__ import annotations
 
+from typing import Any
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -213,7 +215,7 @@ def _rate(t: np.ndarray) -> float:
 
 def _to_recording(fields: dict, protocol: str) -> Recording:
     """A Recording from SI numpy arrays by field name; the rates follow from the time axes."""
-    conv = {"fs": _rate(np.asarray(fields["time"]))}
+    conv: dict[str, Any] = {"fs": _rate(np.asarray(fields["time"]))}
     if "emg_time" in fields:
         conv["emg_fs"] = _rate(np.asarray(fields["emg_time"]))
     for k, v in fields.items():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from .clock import _assemble, _check_exists, _Stream
@@ -120,8 +122,9 @@ def from_rosbag(path, topics: dict[str, str] | None = None, options: ImportOptio
     """
     path = _check_exists(path)
     opts = _resolve(options, overrides)
-    topics = dict(topics if topics is not None else (opts.sources or default_topics(path)))
-    corr = _check_request(topics, opts)
+    requested = dict(topics if topics is not None else (opts.sources or default_topics(path)))
+    corr = _check_request(requested, opts)
+    topics = cast(dict[str, str], requested)  # checked: one topic (a str) per role
     reader = _open_bag(path, topics)
     try:
         available, raw = _read_messages(reader, path, topics, opts)
@@ -139,15 +142,17 @@ def from_rosbag(path, topics: dict[str, str] | None = None, options: ImportOptio
             events = _events(path, topic, d["v"], t - corr.get(role, 0.0))
             continue
         t, v = _values(path, role, topic, d, t, opts)
-        info = dict(source=topic, msgtype=available[topic], stamps=kinds[role])
+        msgtype, stamps = available[topic], kinds[role]
         chans = list(d["names"] or []) if role == "joint_angles" else (
             ["x", "y", "z"] if role in ("force", "position", "command") else [f"emg{i + 1}" for i in range(v.shape[1])])
-        streams[role] = _Stream(StreamInfo(name=role, channels=chans, **info), t, v)
+        streams[role] = _Stream(StreamInfo(name=role, channels=chans, source=topic, msgtype=msgtype, stamps=stamps),
+                                t, v)
         if role in _EXTRA_OF:
             name = _EXTRA_OF[role]
             chans = ["mx", "my", "mz"] if role == "force" else ["qx", "qy", "qz", "qw"]
             extra = np.asarray(d["extra"], np.float64)
-            streams[name] = _Stream(StreamInfo(name=name, channels=chans, **info), t, extra)
+            streams[name] = _Stream(StreamInfo(name=name, channels=chans, source=topic, msgtype=msgtype,
+                                               stamps=stamps), t, extra)
     stream_offsets = {}
     for role, d in corr.items():
         if role != "events":
@@ -313,4 +318,5 @@ def _values(path, role: str, topic: str, d: dict, t: np.ndarray, opts: ImportOpt
     per = [len(x) for x in d["v"]]
     # Per-sample stamps: block k's stamp marks its first or last sample.
     offs = np.concatenate([np.arange(m) - ((m - 1) if opts.emg_block_stamp == "last" else 0) for m in per])
+    assert opts.emg_fs is not None  # ImportOptions refuses emg_layout="block" without emg_fs
     return np.repeat(t, per) + offs / float(opts.emg_fs), np.concatenate(d["v"], axis=0)

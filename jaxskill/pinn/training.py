@@ -17,6 +17,7 @@ import math
 import shutil
 import time
 from pathlib import Path
+from typing import Any
 
 import equinox as eqx
 import jax
@@ -449,7 +450,8 @@ def config_from_metadata(meta: dict) -> TrainConfig:
     raw = meta.get("config")
     if not isinstance(raw, dict):
         raise ValueError("checkpoint metadata has no training config; was it written by jaxskill.pinn?")
-    return TrainConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})
+    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()}  # JSON values
+    return TrainConfig(**fields)
 
 
 def load_estimator(directory):

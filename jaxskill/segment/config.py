@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+from typing import SupportsInt, cast
 
 import numpy as np
 
@@ -19,9 +20,9 @@ def _as_int(name: str, v) -> int:
     """``v`` as a positive ``int`` (an integral float such as ``3.0`` is accepted)."""
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
         raise TypeError(f"{name} must be a positive integer, got {v!r} ({type(v).__name__}).")
-    if not (math.isfinite(v) and float(v).is_integer() and v >= 1):
+    if not (math.isfinite(v) and float(v).is_integer() and float(v) >= 1):
         raise ValueError(f"{name} must be a positive integer, got {v!r}.")
-    return int(v)
+    return int(cast(SupportsInt, v))  # numbers.Real declares no __int__; int, float and numpy's scalars have it
 
 
 def _as_float(name: str, v, *, positive: bool) -> float:

@@ -25,7 +25,7 @@ The skill on the task: :func:`learn_skill` turns a demonstration into one DMP of
 from __future__ import annotations
 
 import time
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax
@@ -214,10 +214,12 @@ def smooth_demonstration(demo):
 
 class BandSkill(NamedTuple):
     """The learned band skill: the demonstration, the motion + stiffness DMP (6 channels: X, Y, Z
-    position, X, Y, Z human stiffness), its rollout ``reference (T, 6)`` at the sim step ``dt``."""
+    position, X, Y, Z human stiffness), its rollout ``reference (T, 6)`` at the sim step ``dt``.
+    ``demo`` is any demonstration with ``position`` and ``stiffness`` ``(1, T, 3)`` and ``dt`` (e.g.
+    :func:`jaxskill.synth.band.demonstration`'s; this package does not import the synthetic world)."""
 
-    demo: object
-    model: object
+    demo: Any
+    model: dmp.DMP
     reference: jax.Array
     dt: float
 

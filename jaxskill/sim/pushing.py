@@ -24,6 +24,8 @@ the bottle on its slide where the rollout left it.
 
 from __future__ import annotations
 
+from typing import Any
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -191,7 +193,7 @@ def rollout(arm: engine.Arm, model: mjx.Model, path_uv, stiffness, force, *, sce
 
 
 # A view over the table from the arm's side, looking at the button and the bottle.
-CAMERA = dict(azimuth=75.0, elevation=-35.0, distance=1.15, lookat=(-0.40, -0.08, 0.08))
+CAMERA: dict[str, Any] = dict(azimuth=75.0, elevation=-35.0, distance=1.15, lookat=(-0.40, -0.08, 0.08))
 
 
 def animate(path, rollout: PushRollout, *, arm: engine.Arm | None = None, reference_uv=None, fps: float = 15.0,

@@ -302,7 +302,7 @@ def _check_key(key):
         arr = jnp.asarray(key)
     except TypeError as err:
         raise TypeError(f"key must be a jax.random key, got {type(key).__name__}.") from err
-    typed = jax.dtypes.issubdtype(arr.dtype, jax.dtypes.prng_key)
+    typed = jnp.issubdtype(arr.dtype, jax.dtypes.prng_key)
     if not (typed and arr.shape == ()) and not (arr.dtype == jnp.uint32 and arr.shape == (2,)):
         raise TypeError(f"key must be one jax.random key, got dtype {arr.dtype} and shape {arr.shape}.")
     return key
@@ -324,8 +324,9 @@ def _resolve_loads(load, n_demos: int) -> tuple:
     return loads
 
 
-def water_lifting_demonstrations(key, n_demos: int = 6, *, load="half", fs: float = 100.0, jitter: float = 0.2,
-                                 joint_noise: float = 2e-3, stiffness_noise: float = 4e-3) -> WaterDemos:
+def water_lifting_demonstrations(key, n_demos: int = 6, *, load: str | Sequence[str] = "half", fs: float = 100.0,
+                                 jitter: float = 0.2, joint_noise: float = 2e-3,
+                                 stiffness_noise: float = 4e-3) -> WaterDemos:
     """Synthetic water-lifting demonstrations (the adaptive-skills paper, Sec. III): 7 joint angles and a stiffness
     indicator.
 
