@@ -31,7 +31,8 @@ _EAGER = ("align", "control", "dmp", "gmm", "hsmm", "identify", "io", "platform"
           "segment", "signals", "skills", "synth")
 # imported on first use (MuJoCo MJX, orbax and matplotlib take seconds to load)
 _ON_DEMAND = ("checkpoint", "pinn", "pipeline", "plot", "sim", "tune")
-__all__ = sorted(_EAGER + _ON_DEMAND)
+# one list of the public modules; pyright cannot follow a computed __all__ (a warning, not an error)
+__all__ = sorted(_EAGER + _ON_DEMAND)  # pyright: ignore[reportUnsupportedDunderAll]
 __version__ = "0.1.0"
 
 for _name in _EAGER:

@@ -32,6 +32,7 @@ from __future__ import annotations
 import functools
 import math
 import warnings
+from typing import cast
 
 import equinox as eqx
 import jax
@@ -178,8 +179,8 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
                 "out as a constant). Use formulation='park' or 'movement_primitives' for such channels.",
                 stacklevel=2)
     # numpy.gradient's estimate, as movement_primitives: central inside, one-sided at the ends
-    yd = jnp.gradient(y, dt, axis=-2).at[..., -1, :].set(0.0)
-    ydd = jnp.gradient(yd, dt, axis=-2).at[..., -1, :].set(0.0)
+    yd = cast(jax.Array, jnp.gradient(y, dt, axis=-2)).at[..., -1, :].set(0.0)  # one axis: one array
+    ydd = cast(jax.Array, jnp.gradient(yd, dt, axis=-2)).at[..., -1, :].set(0.0)
     d = 2.0 * jnp.sqrt(k)
     row = lambda a: a[..., None, :]  # noqa: E731  (..., D) -> (..., 1, D), against (..., T, D)
     force = tau**2 * ydd - row(k) * (row(goal) - y) + row(d) * tau * yd  # = A(s), (..., T, D)

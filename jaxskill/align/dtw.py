@@ -100,6 +100,7 @@ def dtw_path(x, y, *, x_len=None, y_len=None, metric: str = "sqeuclidean") -> DT
 @functools.partial(jax.jit, static_argnames=("metric",))
 def _dtw_path_kernel(x, y, x_len, y_len, *, metric):
     total, directions = _scan_diagonals(x, y, x_len, y_len, metric, _hard_min, False, True)
+    assert directions is not None  # keep=True: the directions of every step, stacked
     n_steps = directions.shape[0]
 
     def one(dirs, n_x, n_y):  # dirs (n + m - 1, n) of one pair

@@ -24,7 +24,8 @@ def save_npz(rec: Recording, path: str | os.PathLike) -> Path:
 
     def write(tmp):
         with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, __meta__=np.array(meta), **arrays)
+            # the keys are Recording field names; numpy's stub matches **arrays against allow_pickle
+            np.savez_compressed(fh, __meta__=np.array(meta), **arrays)  # pyright: ignore[reportArgumentType]
 
     return atomic_write(path, write)
 

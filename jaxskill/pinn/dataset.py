@@ -133,6 +133,7 @@ def pulse_windows(rec: Recording, mvic) -> dict:
     env = signals.resample(signals.emg_envelope(rec.emg, rec.emg_rate, mvic=mvic), rec.emg_rate, RATE)
     angles = signals.resample(rec.joint_angles, rec.fs, RATE)
     joint_vel = signals.savgol(angles, 9, 3, 1, 1.0 / RATE)
+    assert rec.event_time is not None  # perturbation_windows (above) raises for a recording without events
     onset = jnp.round((rec.event_time - rec.time[0]) * RATE).astype(jnp.int32)
     start = int(round(identify.PROTOCOLS["pulses"]["guard"] * RATE))
     cut = lambda x: identify.extract_windows(x, onset, start, WINDOW)[0]  # noqa: E731
@@ -151,7 +152,13 @@ def pulse_windows(rec: Recording, mvic) -> dict:
 def save(ws: WindowSet, path: str | os.PathLike) -> Path:
     """Write a window set to ``path`` (.npz), atomically."""
     arrays = {f.name: np.asarray(getattr(ws, f.name)) for f in dataclasses.fields(ws)}
-    return atomic_write(path, lambda tmp: np.savez_compressed(open(tmp, "wb"), **arrays))
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            # the keys are WindowSet field names; numpy's stub matches **arrays against allow_pickle
+            np.savez_compressed(fh, **arrays)  # pyright: ignore[reportArgumentType]
+
+    return atomic_write(path, write)
 
 
 def load(path: str | os.PathLike) -> WindowSet:

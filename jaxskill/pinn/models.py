@@ -25,6 +25,7 @@ streams that dominated the vmapped train step.
 from __future__ import annotations
 
 import functools
+from typing import cast
 
 import equinox as eqx
 import jax
@@ -46,6 +47,12 @@ def _causal_conv(x, weight, bias, dilation: int, pad: int):
     y = jax.lax.conv_general_dilated(x, jnp.transpose(weight, (2, 1, 0)), (1,), [(pad, 0)],
                                      rhs_dilation=(dilation,), dimension_numbers=("NWC", "WIO", "NWC"))
     return y if bias is None else y + bias[:, 0]
+
+
+def _bias(conv: eqx.nn.Conv1d) -> jax.Array:
+    """The bias ``(out, 1)`` of a convolution: every one here is built with one (equinox's ``use_bias=True``)."""
+    assert conv.bias is not None
+    return conv.bias
 
 
 def _mix32(h):
@@ -134,8 +141,12 @@ _standardize.defvjp(_standardize_fwd, _standardize_bwd)
 def _group_norm(layer: eqx.nn.GroupNorm, h, shift):
     """equinox's ``GroupNorm(1, C)`` (the only one :class:`TCNBlock` builds) per window of ``h + shift`` on
     channels-last ``(B, T, C)``; ``shift (C,)`` is the preceding convolution's bias."""
-    out = _standardize(h, shift, layer.eps)
-    return out * layer.weight + layer.bias if layer.channelwise_affine else out
+    # custom_vjp's return type does not survive functools.partial (pyright sees ReturnValue | Any)
+    out = cast(jax.Array, _standardize(h, shift, layer.eps))
+    if not layer.channelwise_affine:
+        return out
+    assert layer.weight is not None and layer.bias is not None  # set by channelwise_affine
+    return out * layer.weight + layer.bias
 
 
 def _batch_norm(layer: eqx.nn.BatchNorm, h, state, inference: bool, axis_name):
@@ -227,10 +238,10 @@ class TCNBlock(eqx.Module):
         """``x (B, T, C)``; ``conv1_out``: ``conv1(x)`` without its bias, if the caller has it already (the
         encoder computes it from the un-projected input, :func:`_projected_conv`)."""
         y = self.conv1.batched(x, add_bias=False) if conv1_out is None else conv1_out
-        h, state = self._norm(self.norm1, y, self.conv1.conv.bias[:, 0], state, inference, axis_name)
+        h, state = self._norm(self.norm1, y, _bias(self.conv1.conv)[:, 0], state, inference, axis_name)
         h = drop(act(h), self.dropout.p)
         y = self.conv2.batched(h, add_bias=False)
-        h, state = self._norm(self.norm2, y, self.conv2.conv.bias[:, 0], state, inference, axis_name)
+        h, state = self._norm(self.norm2, y, _bias(self.conv2.conv)[:, 0], state, inference, axis_name)
         h = drop(act(h), self.dropout.p)
         return x + h, state
 
@@ -275,7 +286,7 @@ class _Encoder(eqx.Module):
     def batched(self, x, state, *, drop: _Dropout, inference: bool, axis_name=None):
         """``(B, T, C_in)`` -> pooled features ``(B, hidden)``."""
         act = jax.nn.relu if self.act_name == "relu" else jax.nn.silu
-        proj_weight, proj_bias = self.proj.weight[:, :, 0], self.proj.bias[:, 0]
+        proj_weight, proj_bias = self.proj.weight[:, :, 0], _bias(self.proj)[:, 0]
         h = x @ proj_weight.T + proj_bias  # the 1x1 projection, which the first block's residual adds
         first = _projected_conv(x, proj_weight, proj_bias, self.blocks[0].conv1)
         for i, block in enumerate(self.blocks):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import pathlib
 import warnings
-from typing import Callable
+from typing import Callable, TypeAlias
 
 import equinox as eqx
 import jax
@@ -26,6 +26,9 @@ from mujoco import mjx
 from .. import control
 from ..platform import FAST_CPU_FLAG, fast_cpu_flag_supported
 from . import arms
+
+# mujoco's compiled bindings (MjModel, MjData, mj_*, the mjt* enums) ship no type stubs: pyright sees only the
+# package's Python parts, hence the per-line `pyright: ignore[reportAttributeAccessIssue]` on them below.
 
 REQUIRED_SITES = ("ee", "ft")
 _warned_cpu_flag = False
@@ -52,7 +55,7 @@ class Arm(eqx.Module):
     """
 
     model: mjx.Model
-    native: mujoco.MjModel = eqx.field(static=True)
+    native: mujoco.MjModel = eqx.field(static=True)  # pyright: ignore[reportAttributeAccessIssue]
     n_arm: int = eqx.field(static=True)
     ee_site: int = eqx.field(static=True)
     ft_site: int = eqx.field(static=True)
@@ -74,10 +77,10 @@ def load(source: str = "ur5", *, n_arm: int | None = None, home=None) -> Arm:
     """
     _warn_slow_cpu()
     if source in arms.ARMS:
-        native = mujoco.MjModel.from_xml_path(str(arms.xml_path(source)))
+        native = mujoco.MjModel.from_xml_path(str(arms.xml_path(source)))  # pyright: ignore[reportAttributeAccessIssue]
     elif source.lstrip().startswith("<"):
         try:
-            native = mujoco.MjModel.from_xml_string(source)
+            native = mujoco.MjModel.from_xml_string(source)  # pyright: ignore[reportAttributeAccessIssue]
         except ValueError as err:
             raise ValueError(f"source: the MJCF does not compile: {err}") from err
     else:
@@ -85,9 +88,9 @@ def load(source: str = "ur5", *, n_arm: int | None = None, home=None) -> Arm:
         if not path.is_file():
             raise ValueError(f"source must be one of {sorted(arms.ARMS)}, an MJCF file or MJCF text; "
                              f"no file at {str(path)!r}.")
-        native = mujoco.MjModel.from_xml_path(str(path))
+        native = mujoco.MjModel.from_xml_path(str(path))  # pyright: ignore[reportAttributeAccessIssue]
     for site in REQUIRED_SITES:
-        if mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, site) < 0:
+        if mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, site) < 0:  # pyright: ignore[reportAttributeAccessIssue]
             raise ValueError(f"source: the MJCF has no site named {site!r}; an arm needs an end-effector "
                              f"site 'ee' and a force/torque-sensor site 'ft'.")
     n_arm = int(native.nu) if n_arm is None else int(n_arm)
@@ -97,9 +100,9 @@ def load(source: str = "ur5", *, n_arm: int | None = None, home=None) -> Arm:
         # MJX's sparse mass-matrix path is an unrolled elimination over the tree, elementwise over the
         # batch; the dense one calls LAPACK per 6x6 matrix. Same physics, 1.1-1.3x the steps/s on XLA:CPU
         # (measured on 2 cores). On a GPU MJX's default (dense for small trees) is kept.
-        native.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
-    ee = int(mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, "ee"))
-    ft = int(mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, "ft"))
+        native.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE  # pyright: ignore[reportAttributeAccessIssue]
+    ee = int(mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, "ee"))  # pyright: ignore[reportAttributeAccessIssue]
+    ft = int(mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_SITE, "ft"))  # pyright: ignore[reportAttributeAccessIssue]
     qpos = np.array(native.qpos0, dtype=float)
     model_name = bytes(native.names).split(b"\x00", 1)[0].decode()  # the model's name comes first
     if home is None and model_name in arms.ARMS:
@@ -164,12 +167,13 @@ def ee_force_to_joints(arm: Arm, model: mjx.Model, d: mjx.Data, force, point=Non
     (default: the ``ee`` site on the tool)."""
     point = d.site_xpos[arm.ee_site] if point is None else point
     body = arm.tool_body if body is None else body
-    return mjx.apply_ft(model, d, force, jnp.zeros(3, force.dtype), point, body)
+    # body: a Python int (the tool body) or an index array; mjx.apply_ft annotates body_id as jax.Array only
+    return mjx.apply_ft(model, d, force, jnp.zeros(3, force.dtype), point, body)  # pyright: ignore[reportArgumentType]
 
 
 # A policy maps (observation, MJX state, its own carry, this step's input) to
 # (joint torques (n_arm,), extra generalized force (nv,), new carry, per-step output pytree).
-Policy = Callable
+Policy: TypeAlias = Callable
 
 
 def controlled_step(arm: Arm, model: mjx.Model, d: mjx.Data, policy: Policy, carry, inp):
@@ -184,7 +188,9 @@ def controlled_step(arm: Arm, model: mjx.Model, d: mjx.Data, policy: Policy, car
     d = d.replace(ctrl=tau.astype(d.ctrl.dtype), qfrc_applied=qfrc.astype(d.qfrc_applied.dtype))
     d = mjx.fwd_actuation(model, d)
     d = mjx.fwd_acceleration(model, d)
-    if d._impl.efc_J.size == 0:  # no constraint rows: the smooth acceleration is the acceleration
+    # No constraint rows: the smooth acceleration is the acceleration. (d._impl is MJX's JAX implementation's
+    # data, mjx.make_data's default, which has efc_J; pyright sees the union with the C and Warp ones.)
+    if d._impl.efc_J.size == 0:  # pyright: ignore[reportAttributeAccessIssue]
         d = d.replace(qacc=d.qacc_smooth)
     else:
         d = mjx.solve(model, d)
@@ -217,16 +223,16 @@ def simulate(arm: Arm, model: mjx.Model, d: mjx.Data, policy: Policy, carry, inp
     return d, obs, out
 
 
-def native_step(native: mujoco.MjModel, data: mujoco.MjData, policy_np) -> None:
+def native_step(native: mujoco.MjModel, data: mujoco.MjData, policy_np) -> None:  # pyright: ignore[reportAttributeAccessIssue]
     """The native MuJoCo counterpart of :func:`controlled_step` (the test reference).
 
     ``policy_np(data) -> (ctrl, qfrc_applied)`` reads ``data`` after ``mj_step1``.
     """
-    mujoco.mj_step1(native, data)
+    mujoco.mj_step1(native, data)  # pyright: ignore[reportAttributeAccessIssue]
     ctrl, qfrc = policy_np(data)
     data.ctrl[:] = ctrl
     data.qfrc_applied[:] = qfrc
-    mujoco.mj_step2(native, data)
+    mujoco.mj_step2(native, data)  # pyright: ignore[reportAttributeAccessIssue]
 
 
 def forward_kinematics(arm: Arm, q, model: mjx.Model | None = None):

@@ -23,7 +23,8 @@ import importlib
 
 _EAGER = ("human", "perturb", "protocols", "pushing", "trials", "water")
 _ON_DEMAND = ("band", "pinn_windows", "rig")  # MuJoCo MJX / the estimators' package
-__all__ = sorted(_EAGER + _ON_DEMAND)
+# one list of the public modules; pyright cannot follow a computed __all__ (a warning, not an error)
+__all__ = sorted(_EAGER + _ON_DEMAND)  # pyright: ignore[reportUnsupportedDunderAll]
 
 for _name in _EAGER:
     importlib.import_module(f".{_name}", __name__)

@@ -21,6 +21,7 @@ Coordinates: shoulder at the origin, x forward, y to the subject's left, z up; a
 from __future__ import annotations
 
 import functools
+from typing import cast
 
 import equinox as eqx
 import jax
@@ -370,7 +371,7 @@ def _unit_noise_filter(fs: float):
     sos = signals.butter(2, (20.0, min(450.0, 0.45 * fs)), fs, "bandpass")
     impulse = np.zeros(int(4 * fs))
     impulse[0] = 1.0
-    gain = float(np.sqrt(np.sum(sps.sosfilt(sos, impulse) ** 2)))
+    gain = float(np.sqrt(np.sum(cast(np.ndarray, sps.sosfilt(sos, impulse)) ** 2)))  # no zi: one array
     return sos, gain
 
 

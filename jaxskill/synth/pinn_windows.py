@@ -188,16 +188,18 @@ def make_dataset(key, subjects: human.HumanArm, protocol: Protocol = Protocol(),
                                        in_axes=(0, None, None, 0)))
                 cut = jax.jit(jax.vmap(cut, in_axes=(0, 0, None, None)))
 
-                def run(keys, arm, q, levels, amps, mvic):
+                def run_vmapped(keys, arm, q, levels, amps, mvic):
                     k_sim, k_cut = jax.vmap(jax.random.split, out_axes=1)(keys)
                     return cut(k_cut, sim(k_sim, arm, q, levels), arm, mvic)
+
+                cache[dynamic] = run_vmapped
             else:
                 along_fn = jax.jit(lambda arm, q, lv, amp: trials.path_impedance(
                     arm, q, _dynamic_path(amp, protocol), lv, protocol.fs))
                 sim = jax.jit(lambda k, arm, q, lv, amp, along: _simulate_trial(
                     k, arm, q, lv, protocol, _dynamic_path(amp, protocol), along))
 
-                def run(keys, arm, q, levels, amps, mvic):
+                def run_one_by_one(keys, arm, q, levels, amps, mvic):
                     k_sim, k_cut = jax.vmap(jax.random.split, out_axes=1)(keys)
                     outs = []
                     for i in range(len(keys)):
@@ -206,7 +208,7 @@ def make_dataset(key, subjects: human.HumanArm, protocol: Protocol = Protocol(),
                         outs.append(jax.block_until_ready(cut(k_cut[i], rec, arm, mvic)))
                     return jax.tree.map(lambda *x: jnp.stack(x), *outs)
 
-            cache[dynamic] = run
+                cache[dynamic] = run_one_by_one
         return cache[dynamic]
 
     from tqdm.auto import tqdm

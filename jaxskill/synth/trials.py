@@ -10,6 +10,8 @@ co-contraction drift, sensor noise and, for dynamic trials, a movement along a p
 
 from __future__ import annotations
 
+from typing import cast
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -187,8 +189,8 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
 
     if schedule.kind == "position":
         x_cmd = schedule.signal
-        v_cmd = jnp.gradient(x_cmd, dt, axis=0)
-        a_cmd = jnp.gradient(v_cmd, dt, axis=0)
+        v_cmd = cast(jax.Array, jnp.gradient(x_cmd, dt, axis=0))  # one axis: one array
+        a_cmd = cast(jax.Array, jnp.gradient(v_cmd, dt, axis=0))
         k_s = rig.servo_stiffness
         d_s = 2 * rig.servo_damping_ratio * np.sqrt(k_s * rig.mass)
         f_cmd = jnp.zeros_like(x_cmd)
@@ -247,8 +249,8 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
     joint_angles = q[None, :] + pos @ jnp.linalg.pinv(jac).T
     if path is not None:
         # the path's own terms: the robot's spring and damper along it and the handle's inertia
-        v_path = jnp.gradient(path, dt, axis=0)
-        a_path = jnp.gradient(v_path, dt, axis=0)
+        v_path = cast(jax.Array, jnp.gradient(path, dt, axis=0))  # one axis: one array
+        a_path = cast(jax.Array, jnp.gradient(v_path, dt, axis=0))
         force = force - k_s * path - d_s * v_path - rig.mass * a_path
         joint_angles = joint_angles - q[None, :] + q_path
         pos = pos + path
