@@ -382,7 +382,8 @@ def bench_tune(cfg):
     def make(b):
         var = tune.sample_variations(jax.random.PRNGKey(b), b, geometry)
         placed = scale.shard(var)[0]
-        params, state = scale.replicate((params0, opt.init(params0)), vg.mesh)
+        # tune.Params is a pytree (an equinox Module) that optax's Params annotation cannot spell
+        params, state = scale.replicate((params0, opt.init(params0)), vg.mesh)  # pyright: ignore[reportArgumentType]
         return lambda: step(params, state, placed)
 
     rows = sweep("tune", cfg["batches"], make, "variations/s", lambda b: b, cfg["repeats"], cfg["share_end"],
@@ -566,10 +567,10 @@ def must_reach(acc, cpu):
         "dmp_fit_best_batch": d_acc and d_acc["batch"],
         "dmp_fit_cpu_best_demo_channels_per_s": d_cpu and d_cpu["throughput"],
     }
-    out["mjx_steps_target_met"] = None if m_acc is None else out["mjx_best_steps_per_s"] >= 1e6
-    out["mjx_ratio_target_met"] = (None if out["mjx_ratio_best_vs_cpu_best"] is None
-                                   else out["mjx_ratio_best_vs_cpu_best"] >= 50)
-    out["dmp_target_met"] = None if d_acc is None else out["dmp_fit_best_demo_channels_per_s"] >= 1e6
+    ratio = out["mjx_ratio_best_vs_cpu_best"]
+    out["mjx_steps_target_met"] = None if m_acc is None else m_acc["throughput"] >= 1e6
+    out["mjx_ratio_target_met"] = None if ratio is None else ratio >= 50
+    out["dmp_target_met"] = None if d_acc is None else d_acc["throughput"] >= 1e6
     return out
 
 

@@ -119,6 +119,7 @@ class JaxSide:
         self.i += 1
 
     def last_losses(self):
+        assert self.losses is not None, "call step() first"
         return [float(v) for v in self.losses]
 
 
@@ -222,7 +223,8 @@ def torch_objective(torch, net, t: dict, lam: float):
     acc, vel, disp = t["acc"], t["vel"], t["disp"]
     recon = pred[:, 0:1] * acc + pred[:, 1:2] * vel + pred[:, 2:3] * disp
     resid = (recon - t["force"]) / t["f_scale"]
-    wt = sum(s.abs() / (s.abs().mean() + EPS_EXC) for s in (acc, vel, disp))
+    w_acc, w_vel, w_disp = (s.abs() / (s.abs().mean() + EPS_EXC) for s in (acc, vel, disp))
+    wt = w_acc + w_vel + w_disp
     wt = wt / (wt.mean() + EPS_EXC)
     l_phys = (resid**2 * wt).mean()
     return l_data + lam * l_phys, l_data, l_phys, pred
@@ -250,6 +252,7 @@ class TorchSide:
         self.i += 1
 
     def last_losses(self):
+        assert self.losses is not None, "call step() first"
         return [float(v) for v in self.losses]
 
 
@@ -435,7 +438,7 @@ def main(argv=None):
     from jaxskill.pinn.models import CHANNELS_PINN, WINDOW
 
     try:
-        import torch
+        import torch  # pyright: ignore[reportMissingImports]  (the optional bench extra)
     except ImportError:
         torch = None
         print("PyTorch is not installed: timing JAX alone. For the baseline install the bench extra: "
@@ -464,7 +467,7 @@ def main(argv=None):
     data = make_batch(args.batch, WINDOW, CHANNELS_PINN)
     js = JaxSide(data)
     check_jax_structure(js.model)
-    sides = {"jax": js}
+    sides: dict[str, JaxSide | TorchSide] = {"jax": js}
     notes = []
     if torch is not None:
         torch.manual_seed(0)

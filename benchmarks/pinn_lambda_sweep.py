@@ -41,7 +41,7 @@ def main(argv=None):
     a = p.parse_args(argv)
 
     import numpy as np
-    import pinn_impedance as exp  # also sets XLA's CPU flags
+    import pinn_impedance as exp  # pyright: ignore[reportMissingImports]  (on sys.path above; sets XLA's CPU flags)
 
     from jaxskill.io import atomic_write
     from jaxskill.pinn import training

@@ -24,6 +24,7 @@ import os
 import statistics
 import sys
 import time
+from typing import Any
 
 
 def _pin_threads(n):
@@ -62,7 +63,7 @@ def main(argv=None):
             ts.append(time.perf_counter() - t0)
         return statistics.median(ts)
 
-    results = {"device": str(jax.devices()[0]), "backend": jax.default_backend()}
+    results: dict[str, Any] = {"device": str(jax.devices()[0]), "backend": jax.default_backend()}
     rng = np.random.default_rng(0)
     n_steps, dt = 1000, 0.001
     t = np.linspace(0, 1, n_steps)

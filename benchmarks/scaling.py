@@ -70,7 +70,7 @@ def measure_point(args, bench, k, batch, limit, workdir):
     got, why = gpu.run_child(cmd, env, pin, Path(workdir) / f"{side}-part.json", limit + 30.0)
     status = f"stopped at its time limit ({limit:.0f} s)" if why == "timeout" else (why or "no rows")
     rows = (got or {}).get("rows", [])
-    if rows:
+    if got and rows:
         row = rows[0]
         row["n_devices"], row["device_kind"] = got["n_devices"], got["device_kind"]
         return row, None
@@ -213,7 +213,7 @@ def main(argv=None):
             continue
         print(f"[{i + 1}/{len(runs)}] {bench} {mode}: {k} device(s), total batch {batch}, {share:.0f} s", flush=True)
         row, note = measure_point(args, bench, k, batch, share, out)
-        if note:
+        if row is None:  # then note says why
             summary["notes"].append(note)
             print(note, flush=True)
         else:

@@ -36,6 +36,7 @@ import os
 import statistics
 import sys
 import time
+from typing import Any
 
 from jaxskill.platform import usable_cores, use_fast_cpu_flags
 
@@ -91,9 +92,9 @@ def make_inputs(arm, batch, n_steps, seed=0):
 
     m = arm.native
     rng = np.random.default_rng(seed)
-    d = mujoco.MjData(m)
+    d = mujoco.MjData(m)  # pyright: ignore[reportAttributeAccessIssue]
     d.qpos[:] = arm.home
-    mujoco.mj_forward(m, d)
+    mujoco.mj_forward(m, d)  # pyright: ignore[reportAttributeAccessIssue]
     gravity = d.qfrc_bias[: m.nu].copy()
     limit = m.actuator_ctrlrange[:, 1]
     t = np.arange(n_steps) * m.opt.timestep
@@ -125,9 +126,9 @@ class Native:
         from mujoco import rollout
 
         self.model, self.threads = model, threads
-        self.datas = [mujoco.MjData(model) for _ in range(max(1, threads))]
-        self.spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        self.nstate = mujoco.mj_stateSize(model, self.spec)
+        self.datas = [mujoco.MjData(model) for _ in range(max(1, threads))]  # pyright: ignore[reportAttributeAccessIssue]
+        self.spec = mujoco.mjtState.mjSTATE_FULLPHYSICS  # pyright: ignore[reportAttributeAccessIssue]
+        self.nstate = mujoco.mj_stateSize(model, self.spec)  # pyright: ignore[reportAttributeAccessIssue]
         self._rollout = rollout.Rollout(nthread=threads if threads > 1 else 0)
 
     def initial_state(self, qpos0):
@@ -137,9 +138,9 @@ class Native:
         m, d = self.model, self.datas[0]
         state = np.zeros((len(qpos0), self.nstate))
         for i, q in enumerate(qpos0):
-            mujoco.mj_resetData(m, d)
+            mujoco.mj_resetData(m, d)  # pyright: ignore[reportAttributeAccessIssue]
             d.qpos[:] = q
-            mujoco.mj_getState(m, d, state[i], self.spec)
+            mujoco.mj_getState(m, d, state[i], self.spec)  # pyright: ignore[reportAttributeAccessIssue]
         return state
 
     def qpos(self, states):
@@ -361,7 +362,7 @@ def _options():
     """Option key -> an in-place edit of an MjModel (applied to the native model, then put on MJX)."""
     import mujoco
 
-    dis = mujoco.mjtDisableBit
+    dis = mujoco.mjtDisableBit  # pyright: ignore[reportAttributeAccessIssue]
     unused = (dis.mjDSBL_CONSTRAINT | dis.mjDSBL_EQUALITY | dis.mjDSBL_FRICTIONLOSS | dis.mjDSBL_LIMIT
               | dis.mjDSBL_CONTACT | dis.mjDSBL_WARMSTART | dis.mjDSBL_REFSAFE | dis.mjDSBL_SENSOR
               | dis.mjDSBL_FILTERPARENT | dis.mjDSBL_MIDPHASE | dis.mjDSBL_ISLAND)
@@ -377,10 +378,10 @@ def _options():
         # MJX 3.17's passive() returns zero passive force when SPRING *or* DAMPER is disabled; MuJoCo
         # skips it only when both are, so this one drops the joint damping on the MJX side only.
         "spring off": setter("disableflags", dis.mjDSBL_SPRING, add_bits=True),
-        "dense": setter("jacobian", mujoco.mjtJacobian.mjJAC_DENSE),
-        "sparse": setter("jacobian", mujoco.mjtJacobian.mjJAC_SPARSE),
+        "dense": setter("jacobian", mujoco.mjtJacobian.mjJAC_DENSE),  # pyright: ignore[reportAttributeAccessIssue]
+        "sparse": setter("jacobian", mujoco.mjtJacobian.mjJAC_SPARSE),  # pyright: ignore[reportAttributeAccessIssue]
         "no eulerdamp": setter("disableflags", dis.mjDSBL_EULERDAMP, add_bits=True),
-        "implicitfast": setter("integrator", mujoco.mjtIntegrator.mjINT_IMPLICITFAST),
+        "implicitfast": setter("integrator", mujoco.mjtIntegrator.mjINT_IMPLICITFAST),  # pyright: ignore[reportAttributeAccessIssue]
     }
 
 
@@ -398,7 +399,7 @@ def run_variants(arm, args, devices, out):
     variants = [v for v in _variants() if not v[5] or len(devices) > 1]
     edits, arms, natives, calls = _options(), {}, {}, {}
     for key in dict.fromkeys(v[2] for v in variants):
-        native_model = mujoco.MjModel.from_xml_path(str(_arm_xml("ur5")))
+        native_model = mujoco.MjModel.from_xml_path(str(_arm_xml("ur5")))  # pyright: ignore[reportAttributeAccessIssue]
         edits[key](native_model)
         arms[key] = engine.Arm(model=mjx.put_model(native_model), native=native_model, n_arm=arm.n_arm,
                                ee_site=arm.ee_site, ft_site=arm.ft_site, tool_body=arm.tool_body, home=arm.home)
@@ -418,7 +419,7 @@ def run_variants(arm, args, devices, out):
     res = race(calls, args.repeats)
     for nat in natives.values():
         nat.close()
-    base = {"mjx": res["shipped"][1]}
+    base: dict[str, Any] = {"mjx": res["shipped"][1]}
     base["controlled"] = res["controlled"][1] if "controlled" in res else None
     rows = []
     print(f"MJX against native MuJoCo (open loop) with the same option; match: max |qpos - native| after "
@@ -466,7 +467,7 @@ def check_controlled(arm, kp, kd, n_steps, q_mjx, qpos0, offsets):
     from jaxskill.sim import engine
 
     m, n = arm.native, arm.n_arm
-    d = mujoco.MjData(m)
+    d = mujoco.MjData(m)  # pyright: ignore[reportAttributeAccessIssue]
     d.qpos[:] = qpos0
     home, kp, kd = np.asarray(arm.home[:n]), np.asarray(kp), np.asarray(kd)
     err = 0.0
@@ -532,7 +533,7 @@ def main(argv=None):
         configs = [("vmap", devices[:1])]
         if len(devices) > 1 and B % len(devices) == 0:
             configs.append((f"sharded x{len(devices)}", devices))
-        calls = {"native": native_call(native, qpos0, ctrl)}
+        calls: dict[str | tuple[str, str], Any] = {"native": native_call(native, qpos0, ctrl)}
         for label, devs in configs:
             calls["physics", label] = mjx_call(physics, (qpos0, ctrl), devs)
             if not args.no_controlled:

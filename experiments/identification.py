@@ -19,6 +19,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import cast
 
 from jaxskill.platform import use_fast_cpu_flags
 
@@ -197,12 +198,13 @@ def _pose_study(arm, seed, duration, levels=POSE_LEVELS):
 def _plot_poses(path, poses):
     """Srivastava 2025 Fig. 2 analog: one row of the true ellipsoids at both levels and one row per level of the
     identified (per-axis, diagonal) vs true K, all at one scale, in one PNG."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from PIL import Image
 
     from jaxskill import plot
     from jaxskill.io import atomic_write
 
-    plt = plot.pyplot()
+    plt = plot.pyplot()  # the Agg backend
     centers = np.asarray(poses["centers"])
     K, true_K = np.asarray(poses["K"]), np.asarray(poses["true_K"])
     levels = poses["levels"]
@@ -223,7 +225,8 @@ def _plot_poses(path, poses):
     for fig in figs:
         fig.set_dpi(100)
         fig.canvas.draw()
-        images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()))
+        rgba = cast(FigureCanvasAgg, fig.canvas).buffer_rgba()
+        images.append(Image.fromarray(np.asarray(rgba)[..., :3].copy()))
         plt.close(fig)
     sheet = Image.new("RGB", (max(im.width for im in images), sum(im.height for im in images)), "white")
     y = 0

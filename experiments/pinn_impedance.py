@@ -358,7 +358,7 @@ def main(argv=None):
         return {"results": results}
     t0 = time.perf_counter()
     results, info = run(args)
-    if args.worker:
+    if info is None:  # a --worker: it trained its configuration; the parent makes the tables
         return None
     text = tables(results, args)
     summary = (f"{info['windows']} windows ({info['qc_passed']} pass QC); train {info['train']}, val {info['val']}, "

@@ -30,6 +30,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 from jaxskill.platform import use_fast_cpu_flags
 
@@ -172,9 +173,10 @@ def run_sim(original, general, axis_b, out: Path):
     # the criterion is the obstacle (the adaptive-skills paper's failure mode); the arrival is reported, not required:
     # the
     # demonstrated release while placing leaves the payload sagging at the goal, where a table takes it
-    summary = {f"{p}-{m}": {"clears": bool(r.clearance[i] > 0), "clearance_mm": 1e3 * float(r.clearance[i]),
-                            "arrival_mm": 1e3 * float(r.arrival[i]), "peak_k": float(ks[i].max())}
-               for i, (p, m) in enumerate(cases)}
+    summary: dict[str, Any] = {
+        f"{p}-{m}": {"clears": bool(r.clearance[i] > 0), "clearance_mm": 1e3 * float(r.clearance[i]),
+                     "arrival_mm": 1e3 * float(r.arrival[i]), "peak_k": float(ks[i].max())}
+        for i, (p, m) in enumerate(cases)}
     summary["indicator_to_N_per_m"] = scale
     summary["seconds"] = seconds
     # the full-bottle lift with the generalized stiffness as an animation
@@ -231,8 +233,8 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     demos = water.water_lifting_demonstrations(jax.random.PRNGKey(args.seed), 6, load=water.SEED_LOADS)
     names = [f"q{j + 1}" for j in range(7)] + ["stiffness"]
-    results = {"demos": {"lengths": np.asarray(demos.lengths).tolist(), "loads": list(demos.loads),
-                         "fs": demos.fs}}
+    results: dict[str, Any] = {"demos": {"lengths": np.asarray(demos.lengths).tolist(), "loads": list(demos.loads),
+                                         "fs": demos.fs}}
 
     seg, results["segmentation"], found_b = run_segmentation(args, demos)
     plot.segmentation(demos.observations(), demos.lengths, seg.labels, demos.dt, true_labels=demos.labels,
