@@ -1,6 +1,7 @@
 import contextlib
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 from jaxskill.platform import use_fast_cpu_flags
 
@@ -80,3 +81,75 @@ def load_experiment(name):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+# --------------------------------------------------------------------------- the README's examples
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _fenced_blocks(text: str) -> list[tuple[str, str]]:
+    """``(language, code)`` of every fenced block of a Markdown text, in order."""
+    blocks, lang, lines = [], None, []
+    for line in text.splitlines():
+        if line.startswith("```"):
+            if lang is None:
+                lang, lines = line[3:].strip(), []
+            else:
+                blocks.append((lang, "\n".join(lines) + "\n"))
+                lang = None
+        elif lang is not None:
+            lines.append(line)
+    return blocks
+
+
+README_BLOCKS = _fenced_blocks((ROOT / "README.md").read_text())
+
+
+def readme_commands() -> list[str]:
+    """The ``jaxskill ...`` lines of the README's plain code blocks (``$ `` prompts included), comments cut."""
+    commands = []
+    for lang, block in README_BLOCKS:
+        if not lang:
+            for line in block.splitlines():
+                line = line.removeprefix("$ ").split("  #")[0].strip()
+                if line.startswith("jaxskill "):
+                    commands.append(line)
+    return commands
+
+
+def example_env() -> dict:
+    """A user's environment for the README's examples: the checkout importable, no display, and of this
+    process's XLA flags only the test suite's optimization level (compiling is what the examples wait for)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    env.pop("XLA_FLAGS", None)
+    level = [f for f in os.environ.get("XLA_FLAGS", "").split() if "xla_backend_optimization_level" in f]
+    if level:
+        env["XLA_FLAGS"] = " ".join(level)
+    return env
+
+
+class ReadmeRun(NamedTuple):
+    folder: Path
+    results: list
+
+
+@pytest.fixture(scope="session")
+def readme_run(tmp_path_factory) -> ReadmeRun:
+    """Every command line of the README run once, in order, in one fresh folder (the later ones read what the
+    earlier ones wrote); the tests that check a command's outputs read them from here (``xdist_group
+    "readme"`` keeps them on one worker)."""
+    import shlex
+    import subprocess
+    import sys
+
+    folder = tmp_path_factory.mktemp("readme")
+    jaxskill = Path(sys.executable).with_name("jaxskill")
+    results = []
+    for line in readme_commands():
+        argv = shlex.split(line)
+        if jaxskill.exists():
+            argv[0] = str(jaxskill)
+        results.append((line, subprocess.run(argv, cwd=folder, env=example_env(), capture_output=True, text=True,
+                                             timeout=1800)))
+    return ReadmeRun(folder, results)

@@ -40,11 +40,14 @@ def test_identification_quick(tmp_path):
     assert len(np.unique(np.asarray(sheet.convert("RGB")).reshape(-1, 3), axis=0)) > 50
 
 
-def test_wrist_tooling(tmp_path):
-    res = _load("wrist_tooling").main(["--out", str(tmp_path)])
+@pytest.mark.slow
+@pytest.mark.xdist_group("readme")
+def test_wrist_tooling(readme_run):
+    """The README's ``jaxskill experiments --only wrist_tooling --quick`` (the run is small either way)."""
+    res = json.loads((readme_run.folder / "runs" / "experiments" / "wrist_tooling" / "results.json").read_text())
     assert abs(res["robot"]["k"] / 10 - 1) < 0.02 and abs(res["robot"]["b"] / 1.9 - 1) < 0.02
-    emg = [res["human"][f]["emg"] for f in (3, 5, 7, 9)]
-    k = [res["human"][f]["ours"] for f in (3, 5, 7, 9)]
+    emg = [res["human"][str(f)]["emg"] for f in (3, 5, 7, 9)]
+    k = [res["human"][str(f)]["ours"] for f in (3, 5, 7, 9)]
     assert all(x < y for x, y in zip(emg, emg[1:])) and all(x < y for x, y in zip(k, k[1:]))
 
 

@@ -1,8 +1,6 @@
 """The `jaxskill` command line: parsing, help, clear errors, fit-dmp, and the end-to-end pipeline (slow)."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -153,13 +151,13 @@ def test_pipeline_bad_band(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_pipeline_quick_end_to_end(tmp_path):
+@pytest.mark.xdist_group("readme")
+def test_pipeline_quick_end_to_end(readme_run):
+    """The README's ``jaxskill pipeline --quick --out runs/p`` (run once for all the README's commands)."""
     from jaxskill.pipeline import PLOTS
 
-    out = tmp_path / "p"
-    root = Path(__file__).resolve().parents[1]
-    proc = subprocess.run([sys.executable, "-m", "jaxskill.cli", "pipeline", "--quick", "--out", str(out)],
-                          cwd=root, capture_output=True, text=True, timeout=600)
+    out = readme_run.folder / "runs" / "p"
+    (proc,) = [proc for line, proc in readme_run.results if line.startswith("jaxskill pipeline")]
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "[6/6]" in proc.stdout and "total" in proc.stdout
     report = (out / "report.md").read_text()
@@ -187,10 +185,11 @@ def test_bench_passes_arguments_through():
 
 
 @pytest.mark.slow
-def test_experiments_summary(tmp_path, capsys):
-    out = tmp_path / "e"
-    assert cli.main(["experiments", "--only", "identification", "--quick", "--out", str(out)]) == 0
+@pytest.mark.xdist_group("readme")
+def test_experiments_summary(readme_run):
+    """The README's ``jaxskill experiments --only wrist_tooling --quick``: the summary table and its rows."""
+    out = readme_run.folder / "runs" / "experiments"
     table = (out / "summary.md").read_text()
-    assert "| identification | ok |" in table and "results.json" in table
+    assert "| wrist_tooling | ok |" in table and "results.json" in table
     rows = json.loads((out / "summary.json").read_text())
     assert rows[0]["rc"] == 0 and rows[0]["summary"]

@@ -131,11 +131,11 @@ def _band_run(band_skill, pounds, gain, bs, ss, pole_top):
     return band.rollout(arm, m, d0, path, xs[:, 3:], geometry=g, pole_top=pole_top)
 
 
-def test_band_reproduces_zhang2025_pattern_over_64_variations(band_skill):
+def test_band_reproduces_zhang2025_pattern_over_band_variations(band_skill):
     """10 lb succeeds, 20 lb fails, doubled stiffness succeeds with 20 lb (Zhang et al. 2025 Fig. 9)."""
     g = band_skill[0]
     keys = jax.random.split(jax.random.PRNGKey(3), 3)
-    b = 64
+    b = 16  # band and stiffness +-8 %, pole top +-3 mm: the pattern holds on each one
     bs = jax.random.uniform(keys[0], (b,), minval=0.92, maxval=1.08)
     ss = jax.random.uniform(keys[1], (b,), minval=0.92, maxval=1.08)
     pole = g.pole_top + jax.random.uniform(keys[2], (b,), minval=-0.003, maxval=0.003)

@@ -65,6 +65,12 @@ def _continuity(x, xd, b, step, vmax):
         assert np.all(np.abs(xd[k + 1] - xd[k]) <= 0.1 * vmax)  # ... and the right one starts from rest
 
 
+def _unchanged(a, b):
+    """Equal to rounding: the untouched segments are the same computation, though not always the same compiled
+    program (XLA may fuse the two rollouts differently; 1e-17 apart was seen at -O0)."""
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.parametrize("segment", [0, 1, 2, 3])
 def test_generalize_changes_only_the_segment_and_the_next_start(lift, segment):
     skill, b, p = lift["skill"], lift["bounds"], lift["repro"]
@@ -72,9 +78,9 @@ def test_generalize_changes_only_the_segment_and_the_next_start(lift, segment):
     new = goals[segment] + np.r_[0.05 * np.ones(7), 0.1]
     q = skills.generalize(skill, segment, new)
     x, x0 = np.asarray(q.x), np.asarray(p.x)
-    np.testing.assert_array_equal(x[:b[segment] + 1], x0[:b[segment] + 1])
+    _unchanged(x[:b[segment] + 1], x0[:b[segment] + 1])
     if segment + 2 < len(b):
-        np.testing.assert_array_equal(x[b[segment + 2]:], x0[b[segment + 2]:])
+        _unchanged(x[b[segment + 2]:], x0[b[segment + 2]:])
     end = b[segment + 1] if segment + 1 < skill.n_segments else b[-1] - 1
     np.testing.assert_allclose(x[end], new, atol=1e-12)
     assert np.all(np.abs(x[end] - x0[end]) > 0.04)
@@ -102,8 +108,8 @@ def test_fig7a_full_bottle_keeps_the_first_two_steps_low(lift):
     q = skills.generalize(skill, 2, jnp.reshape(goal, (1,)), channels=[7])
     x, x0 = np.asarray(q.x), np.asarray(p.x)
     assert x[b[3]:, 7].max() == pytest.approx(target, abs=1e-9)
-    np.testing.assert_array_equal(x[:, :7], x0[:, :7])  # the motion as demonstrated
-    np.testing.assert_array_equal(x[:b[2] + 1], x0[:b[2] + 1])  # reach and pick untouched ...
+    _unchanged(x[:, :7], x0[:, :7])  # the motion as demonstrated
+    _unchanged(x[:b[2] + 1], x0[:b[2] + 1])  # reach and pick untouched ...
     # ... so they stay far more compliant than a full-bottle demonstration's (which grips for the payload)
     assert x[:b[2] + 1, 7].max() < 0.6 * truth[:b[2] + 1, 7].max()
     # the lift reaches what a full-bottle demonstration shows, which the half-bottle skill does not

@@ -12,10 +12,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import signals
 from ..sim import band
 from . import human
-from .protocols import reference_emg
+from .protocols import demonstrator
 from .pushing import Demonstrations
 
 __all__ = ["demonstration", "loaded_demonstration"]
@@ -67,17 +66,12 @@ def loaded_demonstration(key, path, load, dt: float, *, arm: human.HumanArm | No
         raise ValueError(f"path must have shape (T, 3), got {path.shape}.")
     if load.shape != (n,):
         raise ValueError(f"load must have shape ({n},) to match path, got {load.shape}.")
-    q = jnp.asarray(human.POSTURE_ZHANG2025)
-    t_k = jnp.diag(jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c).K)(0.0))
-    k0 = jnp.diag(human.endpoint_impedance(arm, q, 0.0).K)
+    k_ref, k_emg, k_cam = jax.random.split(key, 3)
+    t_k, k0, rest_lvl, mvic_lvl = demonstrator(k_ref, arm, jnp.asarray(human.POSTURE_ZHANG2025), emg_fs)
     t_k_est, k0_est = (t_k, k0) if emg_map is None else (jnp.asarray(emg_map.T_K), jnp.asarray(emg_map.K0))
     if t_k_est.shape != (3,) or k0_est.shape != (3,):
         raise ValueError(f"emg_map must hold one (T_K, K0) per axis, shapes (3,), got {t_k_est.shape} and "
                          f"{k0_est.shape}.")
-    k_ref, k_emg, k_cam = jax.random.split(key, 3)
-    rest_emg, mvic_emg = reference_emg(k_ref, arm, emg_fs, duration=10.0)
-    rest_lvl = signals.emg_envelope_levels(rest_emg, emg_fs)
-    mvic_lvl = signals.emg_envelope_levels(mvic_emg, emg_fs)
     t = np.arange(n) * dt
     t_e = np.arange(int(round((n - 1) * dt * emg_fs)) + 1) / emg_fs
     target = rest + (peak - rest) * load / max(float(load.max()), 1e-9)

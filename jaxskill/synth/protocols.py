@@ -20,7 +20,7 @@ from jaxtyping import Array, Float
 from .. import identify, signals
 from . import human, perturb, trials
 
-__all__ = ["ProtocolResult", "zhang2025_protocol", "reference_emg", "true_emg_stiffness_map"]
+__all__ = ["ProtocolResult", "zhang2025_protocol", "reference_emg", "true_emg_stiffness_map", "demonstrator"]
 
 
 class ProtocolResult(eqx.Module):
@@ -54,6 +54,17 @@ def reference_emg(key, arm: human.HumanArm, fs: float, duration: float = 30.0):
     rest = human.synthesize_emg(k_rest, arm, jnp.zeros(n, dtype), fs)
     mvic = human.synthesize_emg(k_mvic, arm, jnp.ones(n, dtype), fs)
     return rest, mvic
+
+
+@eqx.filter_jit
+def demonstrator(key, arm: human.HumanArm, q, emg_fs: float):
+    """What a synthetic demonstration needs of its demonstrator, compiled as one (op by op it made ~300 small
+    compilations): the true per-axis sEMG-to-stiffness map ``(T_K, K0)`` ``(3,)`` at posture ``q`` ``(5,)``, and
+    the rest and MVIC envelope levels ``(C,)`` of 10 s of its sEMG at ``emg_fs`` Hz."""
+    t_k = jnp.diag(jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c).K)(0.0))
+    k0 = jnp.diag(human.endpoint_impedance(arm, q, 0.0).K)
+    rest, mvic = reference_emg(key, arm, emg_fs, duration=10.0)
+    return t_k, k0, signals.emg_envelope_levels(rest, emg_fs), signals.emg_envelope_levels(mvic, emg_fs)
 
 
 def true_emg_stiffness_map(arm: human.HumanArm, q):

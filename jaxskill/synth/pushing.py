@@ -16,9 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from .. import signals
 from ..paths import minimum_jerk
-from . import human
+from . import human, protocols
 
 __all__ = ["Demonstrations", "pushing_demonstrations"]
 
@@ -73,23 +72,12 @@ def pushing_demonstrations(key, n_demos: int = 15, *, dt: float = 0.01, emg_fs: 
     k_ref, k_demos = jax.random.split(key)
     # the posture goes in as an argument: a NumPy constant captured inside the jit would be cached by JAX
     # with the dtype of that first trace and come back from later jnp.asarray calls (float64 after x64 is off)
-    t_k, k0, rest_lvl, mvic_lvl = _push_demonstrator(k_ref, arm, jnp.asarray(human.POSTURE_ZHANG2025), emg_fs)
+    t_k, k0, rest_lvl, mvic_lvl = protocols.demonstrator(k_ref, arm, jnp.asarray(human.POSTURE_ZHANG2025), emg_fs)
+    t_k, k0 = t_k[0], k0[0]  # the push is along X
     out = [_one_push(k, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl)
            for k in jax.random.split(k_demos, n_demos)]
     stack = lambda i: jnp.stack([o[i] for o in out])  # noqa: E731
     return Demonstrations(stack(0), stack(1), stack(2), stack(3), stack(4), stack(5), stack(6), float(dt))
-
-
-@eqx.filter_jit
-def _push_demonstrator(key, arm, q, emg_fs):
-    """The demonstrator's X-axis sEMG-to-stiffness map ``(T_K, K0)`` at posture ``q`` ``(5,)`` and the rest and
-    MVIC envelope levels of its sEMG. (Compiled as one: op by op it made ~300 small compilations.)"""
-    from .protocols import reference_emg
-
-    t_k = jnp.diag(jax.jacfwd(lambda c: human.endpoint_impedance(arm, q, c).K)(0.0))[0]
-    k0 = human.endpoint_impedance(arm, q, 0.0).K[0, 0]
-    rest, mvic = reference_emg(key, arm, emg_fs, duration=10.0)
-    return t_k, k0, signals.emg_envelope_levels(rest, emg_fs), signals.emg_envelope_levels(mvic, emg_fs)
 
 
 def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
