@@ -37,40 +37,41 @@ def _wls(cols, y, w, max_cond):
     wsum = (lambda x: jnp.sum(x, axis=-1)) if w is None else (lambda x: jnp.sum(w * x, axis=-1))
     raw = [jnp.sqrt(wsum(c * c)) for c in cols]
     scale = [jnp.where(sc > 0, sc, 1.0) for sc in raw]
-    G = [[None] * p for _ in range(p)]
+    # The matrices are dicts keyed by (row, column), filled entry by entry (only the entries used are formed).
+    G: dict[tuple[int, int], Array] = {}
     for i in range(p):
-        G[i][i] = (raw[i] > 0).astype(dtype)  # 1 after scaling; 0 for an all-zero column
+        G[i, i] = (raw[i] > 0).astype(dtype)  # 1 after scaling; 0 for an all-zero column
         for j in range(i):
-            G[i][j] = G[j][i] = wsum(cols[i] * cols[j]) / (scale[i] * scale[j])
+            G[i, j] = G[j, i] = wsum(cols[i] * cols[j]) / (scale[i] * scale[j])
     rhs = [wsum(cols[i] * y) / scale[i] for i in range(p)]
     floor = max(1.0 / max_cond**2, 100 * float(jnp.finfo(dtype).eps))
-    L = [[None] * p for _ in range(p)]
+    L: dict[tuple[int, int], Array] = {}  # lower triangular
     ok = jnp.ones(y.shape[:-1], bool)
     for j in range(p):
-        d = G[j][j] - sum((L[j][k] ** 2 for k in range(j)), jnp.zeros_like(G[j][j]))
+        d = G[j, j] - sum((L[j, k] ** 2 for k in range(j)), jnp.zeros_like(G[j, j]))
         ok = ok & (d > floor)
-        L[j][j] = jnp.sqrt(jnp.maximum(d, floor))
+        L[j, j] = jnp.sqrt(jnp.maximum(d, floor))
         for i in range(j + 1, p):
-            L[i][j] = (G[i][j] - sum((L[i][k] * L[j][k] for k in range(j)), jnp.zeros_like(G[i][j]))) / L[j][j]
-    z = []
+            L[i, j] = (G[i, j] - sum((L[i, k] * L[j, k] for k in range(j)), jnp.zeros_like(G[i, j]))) / L[j, j]
+    z: list[Array] = []
     for i in range(p):
-        z.append((rhs[i] - sum((L[i][k] * z[k] for k in range(i)), jnp.zeros_like(rhs[i]))) / L[i][i])
-    b = [None] * p
+        z.append((rhs[i] - sum((L[i, k] * z[k] for k in range(i)), jnp.zeros_like(rhs[i]))) / L[i, i])
+    b: dict[int, Array] = {}  # filled from the last entry back
     for i in reversed(range(p)):
-        b[i] = (z[i] - sum((L[k][i] * b[k] for k in range(i + 1, p)), jnp.zeros_like(z[i]))) / L[i][i]
+        b[i] = (z[i] - sum((L[k, i] * b[k] for k in range(i + 1, p)), jnp.zeros_like(z[i]))) / L[i, i]
     beta = [b[i] / scale[i] for i in range(p)]
     # ||G^-1||_F through L^-1 (lower triangular), G^-1 = L^-T L^-1.
-    linv = [[None] * p for _ in range(p)]
+    linv: dict[tuple[int, int], Array] = {}
     for i in range(p):
-        linv[i][i] = 1.0 / L[i][i]
+        linv[i, i] = 1.0 / L[i, i]
         for j in range(i):
-            linv[i][j] = -sum(L[i][k] * linv[k][j] for k in range(j, i)) / L[i][i]
+            linv[i, j] = -sum(L[i, k] * linv[k, j] for k in range(j, i)) / L[i, i]
     ginv_f2 = 0.0
     for i in range(p):
         for j in range(p):
-            gij = sum(linv[k][i] * linv[k][j] for k in range(max(i, j), p))
+            gij = sum(linv[k, i] * linv[k, j] for k in range(max(i, j), p))
             ginv_f2 = ginv_f2 + gij * gij
-    g_f2 = sum(G[i][j] ** 2 for i in range(p) for j in range(p))
+    g_f2 = sum(G[i, j] ** 2 for i in range(p) for j in range(p))
     cond = jnp.sqrt(jnp.sqrt(g_f2 * ginv_f2))
     # Residual sums from the moments already formed (no further pass over the samples):
     # ss_res = y'Wy - 2 beta'X'Wy + beta'X'WX beta, in the scaled coordinates b.
@@ -78,7 +79,7 @@ def _wls(cols, y, w, max_cond):
     nn = jnp.maximum(n, 1.0)
     sum_y = wsum(y)
     yy = wsum(y * y)
-    bgb = sum(b[i] * G[i][j] * b[j] for i in range(p) for j in range(p))
+    bgb = sum(b[i] * G[i, j] * b[j] for i in range(p) for j in range(p))
     ss_res = jnp.maximum(yy - 2 * sum(b[i] * rhs[i] for i in range(p)) + bgb, 0.0)
     ss_tot = jnp.maximum(yy - sum_y**2 / nn, 0.0)
     sum_r = sum_y - sum(beta[i] * wsum(cols[i]) for i in range(p))
@@ -154,7 +155,7 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
             for name in ["force"] + used:
                 check_finite(name, arrays[name])
         else:  # under jit: one pass (NaN and inf survive the sum); the message names all candidates
-            check_finite("force/acc/vel/disp", sum(arrays[name] for name in ["force"] + used))
+            check_finite("force/acc/vel/disp", sum((arrays[name] for name in used), arrays["force"]))
         X = [arrays[c].astype(dtype) for c in used]
         y = arrays["force"].astype(dtype)
         w = None
