@@ -148,8 +148,8 @@ def initial_state(arm: engine.Arm, path) -> mjx.Data:
 
 
 def rollout(arm: engine.Arm, model: mjx.Model, d0: mjx.Data, path, stiffness, *, geometry=BandGeometry(),
-            pole_top=None, damping_ratio=1.0, mass: float = 5.0, gains: servo.ServoGains | None = None
-            ) -> BandRollout:
+            pole_top=None, damping_ratio: float | jax.Array = 1.0, mass: float = 5.0,
+            gains: servo.ServoGains | None = None) -> BandRollout:
     """Reproduce the skill: admittance (Zhang et al. 2025 eq. 10) around ``path`` with stiffness ``K_d(t)``.
 
     Args:

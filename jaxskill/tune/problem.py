@@ -8,7 +8,7 @@
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import equinox as eqx
 import jax
@@ -18,6 +18,12 @@ from jaxtyping import Array, Float
 
 from .. import dmp as dmp_
 from .._checks import as_float_array, check_positive
+
+if TYPE_CHECKING:  # the simulator (mujoco/MJX) is imported lazily, where it is used
+    from mujoco import mjx
+
+    from ..sim.band import BandGeometry
+    from ..sim.engine import Arm
 
 FIELDS = ("scale", "goal", "weights", "damping")
 
@@ -56,11 +62,11 @@ class BandTask(eqx.Module):
     rated force; ``dt`` the sim step (s).
     """
 
-    arm: object
-    d0: object
+    arm: Arm
+    d0: mjx.Data
     path: Float[Array, "T 3"]
     base: dmp_.DMP
-    geometry: object = eqx.field(static=True)
+    geometry: BandGeometry = eqx.field(static=True)
     pounds: float = eqx.field(static=True)
     dt: float = eqx.field(static=True)
     k_ref: float = eqx.field(static=True)
