@@ -239,6 +239,21 @@ def test_cli_small_bag_identify_and_fit_dmp(tmp_path, capsys):
     assert (tmp_path / "hand.dmp.npz").exists() and (tmp_path / "hand.dmp.png").exists()
 
 
+def test_identify_with_partial_ground_truth(tmp_path, capsys):
+    """A recording may hold truth_K without truth_M and truth_B (validate accepts each on its own): `identify`
+    writes a truth column for each one present (it used to index the missing ones and fail)."""
+    import equinox as eqx
+
+    rec = eqx.tree_at(lambda r: (r.truth_M, r.truth_B), _mass_spring_recording(), (None, None),
+                      is_leaf=lambda x: x is None)
+    io.save_npz(rec, tmp_path / "k_only.npz")
+    assert cli.main(["identify", str(tmp_path / "k_only.npz"), "--discard", "0"]) == 0
+    assert "true K" in capsys.readouterr().out
+    axes = _rows(tmp_path / "k_only.identify" / "axes.csv")
+    assert list(axes[0]) == ["axis", "n accepted", "n windows", "M [kg]", "B [N s/m]", "K [N/m]", "true K [N/m]"]
+    assert [float(r["true K [N/m]"]) for r in axes] == [400.0, 400.0, 400.0]
+
+
 def test_identify_help_explains_sources_and_outputs(capsys):
     with pytest.raises(SystemExit):
         cli.main(["identify", "--help"])

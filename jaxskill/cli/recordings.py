@@ -25,7 +25,8 @@ def _simulate(args) -> int:
         sched = perturb.sin2_schedule(k_sched, args.duration, args.fs)
     else:
         sched = perturb.force_pulse_schedule(k_sched, args.duration, args.fs)
-    bag_rates = None
+    bag_rates: dict[str, float] = {}  # filled (DEVICE_RATES at least) with --bag
+    bag_offsets: dict[str, float] = {}
     if args.bag:
         from jaxskill.io import DEVICE_RATES
 
@@ -42,6 +43,7 @@ def _simulate(args) -> int:
         print(f"wrote ROS 2 bag {args.bag}: " + ", ".join(f"{k} {v:g} Hz" for k, v in bag_rates.items())
               + "".join(f"; {k} clock {v * 1e3:+g} ms" for k, v in bag_offsets.items()))
     (io.save_csv if out.suffix.lower() == ".csv" else io.save_npz)(rec, out)
+    assert rec.truth_K is not None  # a simulated trial carries its ground truth
     print(f"wrote {out} ({args.protocol}, {args.duration:g} s at {args.fs:g} Hz, co-contraction "
           f"{args.cocontraction:g}); true diag K = {[round(float(k), 1) for k in rec.truth_K.diagonal()]} N/m")
     return 0
@@ -113,6 +115,7 @@ def _identify(args) -> int:
     if rec.event_time is None:
         raise ValueError(f"{args.recording}: no perturbation events; give an events topic (--map events=TOPIC, "
                          f"geometry_msgs/Vector3Stamped per onset) or --events FILE.")
+    assert rec.event_sign is not None  # validate and the importers give event_time, _axis and _sign together
     res = identify.identify(rec, protocol=protocol, model=args.model, discard=args.discard)
     win = identify.perturbation_windows(rec, protocol=protocol, discard=args.discard)
     fits = res.fits
@@ -130,12 +133,13 @@ def _identify(args) -> int:
                     [[i, float(rec.event_time[i]), "XYZ"[int(res.axis[i])], int(rec.event_sign[i]), float(fits.M[i]),
                       float(fits.B[i]), float(fits.K[i]), float(fits.r2[i]), float(fits.cond[i]), bool(res.accepted[i])]
                      for i in range(len(res.axis))])
-    truth = ["true M [kg]", "true B [N s/m]", "true K [N/m]"] if rec.has_truth else []
+    # a column per ground truth the recording holds (each of truth_M, truth_B, truth_K is optional on its own)
+    truth = [(f"true {name}", m) for name, m in (("M [kg]", rec.truth_M), ("B [N s/m]", rec.truth_B),
+                                                  ("K [N/m]", rec.truth_K)) if m is not None]
     n_win = np.bincount(np.asarray(res.axis), minlength=3)
-    axes = table(["axis", "n accepted", "n windows", "M [kg]", "B [N s/m]", "K [N/m]"] + truth,
+    axes = table(["axis", "n accepted", "n windows", "M [kg]", "B [N s/m]", "K [N/m]"] + [h for h, _ in truth],
                  [["XYZ"[a], int(res.count[a]), int(n_win[a]), float(res.M[a]), float(res.B[a]), float(res.K[a])]
-                  + ([float(rec.truth_M[a, a]), float(rec.truth_B[a, a]), float(rec.truth_K[a, a])] if truth else [])
-                  for a in range(3)])
+                  + [float(m[a, a]) for _, m in truth] for a in range(3)])
     fig_k, fig_fit = _identify_figures(rec, res, win, protocol)
     # Everything is computed: only now is anything written (each file atomically).
     out.mkdir(parents=True, exist_ok=True)
@@ -157,7 +161,7 @@ def _identify(args) -> int:
     for a in range(3):
         line = (f"{'XYZ'[a]:>5} {int(res.count[a]):>4} {float(res.M[a]):9.3f} {float(res.B[a]):10.2f} "
                 f"{float(res.K[a]):9.1f}")
-        if rec.has_truth:
+        if rec.truth_K is not None:  # rec.has_truth
             line += f" {float(rec.truth_K[a, a]):9.1f}"
         print(line)
     print(f"wrote {out}/: {', '.join(written)}")
