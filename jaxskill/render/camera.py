@@ -16,6 +16,9 @@ import numpy as np
 
 __all__ = ["Camera", "Frames", "frame_indices"]
 
+# mujoco's compiled bindings (MjModel, MjData, mj_*, the mjt* enums) ship no type stubs: pyright sees only the
+# package's Python parts, hence the per-line `pyright: ignore[reportAttributeAccessIssue]` on them below.
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -44,7 +47,7 @@ def _native(model):
     import mujoco
 
     native = getattr(model, "native", model)
-    if not isinstance(native, mujoco.MjModel):
+    if not isinstance(native, mujoco.MjModel):  # pyright: ignore[reportAttributeAccessIssue]
         raise TypeError(f"model must be a mujoco.MjModel or a jaxskill.sim.engine.Arm, got {type(model).__name__}.")
     return native
 
@@ -76,11 +79,11 @@ def _scene_points(m, qpos):
     """Body and site positions over the frames (for the camera fit)."""
     import mujoco
 
-    d = mujoco.MjData(m)
+    d = mujoco.MjData(m)  # pyright: ignore[reportAttributeAccessIssue]
     pts = []
     for q in qpos:
         d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
+        mujoco.mj_kinematics(m, d)  # pyright: ignore[reportAttributeAccessIssue]
         pts.append(d.xpos[1:])
         pts.append(d.site_xpos)
     return np.concatenate(pts)
@@ -118,13 +121,13 @@ def _backdrop(camera: Camera, lookat, half, floor_z):
 def _site_trace(m, qpos, site):
     import mujoco
 
-    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)  # pyright: ignore[reportAttributeAccessIssue]
     if sid < 0:
         return np.zeros((0, 3))
-    d = mujoco.MjData(m)
+    d = mujoco.MjData(m)  # pyright: ignore[reportAttributeAccessIssue]
     out = []
     for q in qpos:
         d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
+        mujoco.mj_kinematics(m, d)  # pyright: ignore[reportAttributeAccessIssue]
         out.append(d.site_xpos[sid].copy())
     return np.array(out)

@@ -25,6 +25,9 @@ GL_BACKENDS = ("egl", "osmesa")
 BACKENDS = GL_BACKENDS + ("matplotlib",)
 ENV_VAR = "JAXSKILL_RENDER_BACKEND"
 
+# mujoco's compiled bindings (MjModel, mj_*) ship no type stubs: pyright sees only the package's Python parts,
+# hence the per-line `pyright: ignore[reportAttributeAccessIssue]` on them below.
+
 
 # Runs in a fresh interpreter with MUJOCO_GL set; only mujoco and numpy, so it starts quickly.
 _GL_WORKER = r"""
@@ -92,7 +95,7 @@ def _run_gl(backend, m, qpos, width, height, lookat, view, target, trace, cursor
 
     with tempfile.TemporaryDirectory(prefix="jaxskill-render-") as tmp:
         tmp = Path(tmp)
-        mujoco.mj_saveModel(m, str(tmp / "model.mjb"), None)
+        mujoco.mj_saveModel(m, str(tmp / "model.mjb"), None)  # pyright: ignore[reportAttributeAccessIssue]
         np.savez(tmp / "job.npz", qpos=qpos, width=width, height=height, lookat=lookat, view=view,
                  target=target, trace=trace, cursor=cursor,
                  backdrop=np.zeros((0, 20)) if backdrop is None else backdrop)
@@ -119,7 +122,7 @@ def probe_backend(backend: str) -> str:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}.")
     import mujoco
 
-    m = mujoco.MjModel.from_xml_string(_PROBE_XML)
+    m = mujoco.MjModel.from_xml_string(_PROBE_XML)  # pyright: ignore[reportAttributeAccessIssue]
     frames, why = _run_gl(backend, m, np.zeros((1, 0)), 32, 32, np.zeros(3), (1.0, 90.0, -30.0), np.zeros((0, 3)),
                           np.zeros((0, 3)), np.zeros(1, int), timeout=60)
     if frames is None:

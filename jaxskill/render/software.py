@@ -8,7 +8,17 @@ path, over a floor grid. MuJoCo's camera looks along ``(azimuth, elevation)``; m
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, cast
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from mpl_toolkits.mplot3d.art3d import Line3D
+    from mpl_toolkits.mplot3d.axes3d import Axes3D
+
+# mujoco's compiled bindings (MjData, mj_*, the mjt* enums) ship no type stubs: pyright sees only the package's
+# Python parts, hence the per-line `pyright: ignore[reportAttributeAccessIssue]` on them below.
 
 
 def _box_edges(center, mat, half):
@@ -22,17 +32,22 @@ def _box_edges(center, mat, half):
     return np.array(segs)
 
 
+def _line3d(ax: Axes3D, *args, **kwargs) -> Line3D:
+    """``ax.plot`` of one 3-D line: Axes3D.plot turns its Line2D into a Line3D, which matplotlib's stubs don't say."""
+    return cast("Line3D", ax.plot(*args, **kwargs)[0])
+
+
 def _render_matplotlib(m, qpos, width, height, lookat, half, floor_z, camera, target, trace, cursor):
     import mujoco
 
     from ..plot import pyplot
 
     plt = pyplot()
-    g = mujoco.mjtGeom
-    d = mujoco.MjData(m)
+    g = mujoco.mjtGeom  # pyright: ignore[reportAttributeAccessIssue]
+    d = mujoco.MjData(m)  # pyright: ignore[reportAttributeAccessIssue]
     dpi = 100
     fig = plt.figure(figsize=(width / dpi, height / dpi), dpi=dpi)
-    ax = fig.add_axes((0, 0, 1, 1), projection="3d")
+    ax = cast("Axes3D", fig.add_axes((0, 0, 1, 1), projection="3d"))  # add_axes is typed as returning 2-D Axes
     for set_lim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), lookat):
         set_lim(c - half, c + half)
     ax.set_box_aspect((1, 1, 1))
@@ -46,7 +61,7 @@ def _render_matplotlib(m, qpos, width, height, lookat, half, floor_z, camera, ta
         ax.plot(lookat[0] + grid, lookat[1] + v + 0 * grid, floor_z + 0 * grid, color="0.8", lw=0.6)
     if len(target) > 1:
         ax.plot(*target.T, color="0.15", lw=1.0, ls="--")
-    trace_line = ax.plot([], [], [], color=(0.1, 0.35, 0.9), lw=1.8)[0]
+    trace_line = _line3d(ax, [], [], [], color=(0.1, 0.35, 0.9), lw=1.8)
     # one line per capsule/cylinder/box geom (colour = its rgba), markers for spheres, one per tendon
     px_per_m = height / (2 * half)
     artists = []
@@ -57,26 +72,26 @@ def _render_matplotlib(m, qpos, width, height, lookat, half, floor_z, camera, ta
             continue
         if kind in (int(g.mjGEOM_CAPSULE), int(g.mjGEOM_CYLINDER)):
             lw = float(np.clip(2 * m.geom_size[i, 0] * px_per_m * 0.72, 1.0, 14.0))
-            artists.append(("seg", i, ax.plot([], [], [], color=rgba[:3], alpha=max(rgba[3], 0.4), lw=lw,
-                                              solid_capstyle="round")[0]))
+            artists.append(("seg", i, _line3d(ax, [], [], [], color=rgba[:3], alpha=max(rgba[3], 0.4), lw=lw,
+                                              solid_capstyle="round")))
         elif kind == int(g.mjGEOM_BOX):
-            artists.append(("box", i, ax.plot([], [], [], color=rgba[:3], lw=0.8)[0]))
+            artists.append(("box", i, _line3d(ax, [], [], [], color=rgba[:3], lw=0.8)))
         else:
-            artists.append(("dot", i, ax.plot([], [], [], "o", color=rgba[:3], ms=3)[0]))
-    hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
+            artists.append(("dot", i, _line3d(ax, [], [], [], "o", color=rgba[:3], ms=3)))
+    hinge = int(mujoco.mjtJoint.mjJNT_HINGE)  # pyright: ignore[reportAttributeAccessIssue]
     chain = [b for b in range(1, m.nbody) if m.body_jntnum[b] > 0 and int(m.jnt_type[m.body_jntadr[b]]) == hinge]
-    joints = ax.plot([], [], [], "o", color="k", ms=2.5)[0]
+    joints = _line3d(ax, [], [], [], "o", color="k", ms=2.5)
     tendons = []
     for t in range(m.ntendon):
         adr, num = m.tendon_adr[t], m.tendon_num[t]
-        site_wrap = int(mujoco.mjtWrap.mjWRAP_SITE)
+        site_wrap = int(mujoco.mjtWrap.mjWRAP_SITE)  # pyright: ignore[reportAttributeAccessIssue]
         sites = [int(m.wrap_objid[k]) for k in range(adr, adr + num) if int(m.wrap_type[k]) == site_wrap]
         if len(sites) >= 2:
-            tendons.append((sites, ax.plot([], [], [], color=np.clip(m.tendon_rgba[t, :3], 0, 1), lw=1.5)[0]))
+            tendons.append((sites, _line3d(ax, [], [], [], color=np.clip(m.tendon_rgba[t, :3], 0, 1), lw=1.5)))
     frames = np.empty((len(qpos), height, width, 3), np.uint8)
     for f, q in enumerate(qpos):
         d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
+        mujoco.mj_kinematics(m, d)  # pyright: ignore[reportAttributeAccessIssue]
         for kind, i, line in artists:
             c, mat = d.geom_xpos[i], d.geom_xmat[i].reshape(3, 3)
             if kind == "seg":
@@ -94,7 +109,7 @@ def _render_matplotlib(m, qpos, width, height, lookat, half, floor_z, camera, ta
         if len(trace) > 1:
             trace_line.set_data_3d(*trace[: cursor[f] + 1].T)
         fig.canvas.draw()
-        img = np.asarray(fig.canvas.buffer_rgba())[..., :3]
+        img = np.asarray(cast("FigureCanvasAgg", fig.canvas).buffer_rgba())[..., :3]  # pyplot() is on Agg
         frames[f] = img[:height, :width] if img.shape[:2] == (height, width) else _resize(img, width, height)
     plt.close(fig)
     return frames

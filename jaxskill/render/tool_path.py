@@ -14,6 +14,9 @@ from .camera import _native
 
 __all__ = ["tool_path_qpos"]
 
+# mujoco's compiled bindings (MjData, mj_*, the mjt* enums) ship no type stubs: pyright sees only the package's
+# Python parts, hence the per-line `pyright: ignore[reportAttributeAccessIssue]` on them below.
+
 
 def _orientation_error(rot, rot_des):
     """Rotation vector (small-angle) taking ``rot`` to ``rot_des``: ``0.5 sum_i r_i x rd_i``."""
@@ -39,7 +42,7 @@ def tool_path_qpos(model, pos, *, site: str = "ee", n_arm: int | None = None, q0
         raise ValueError(f"pos must have shape (T, 3) with T >= 1, got {pos.shape}.")
     if not np.all(np.isfinite(pos)):
         raise ValueError("pos must be finite; it has NaN or inf entries.")
-    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)  # pyright: ignore[reportAttributeAccessIssue]
     if sid < 0:
         raise ValueError(f"site: the model has no site named {site!r}.")
     n_arm = int(m.nu) if n_arm is None else int(n_arm)
@@ -56,9 +59,9 @@ def tool_path_qpos(model, pos, *, site: str = "ee", n_arm: int | None = None, q0
         extra = np.asarray(extra, dtype=float).reshape(n, -1)
         if extra.shape[1] != m.nq - n_arm:
             raise ValueError(f"extra must have shape ({n}, {m.nq - n_arm}), got {extra.shape}.")
-    d = mujoco.MjData(m)
+    d = mujoco.MjData(m)  # pyright: ignore[reportAttributeAccessIssue]
     d.qpos[:] = q0
-    mujoco.mj_kinematics(m, d)
+    mujoco.mj_kinematics(m, d)  # pyright: ignore[reportAttributeAccessIssue]
     rot_des = d.site_xmat[sid].reshape(3, 3).copy() if rot is None else np.asarray(rot, dtype=float)
     jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     out, err = np.empty((n, m.nq)), np.empty(n)
@@ -68,17 +71,17 @@ def tool_path_qpos(model, pos, *, site: str = "ee", n_arm: int | None = None, q0
             q[n_arm:] = extra[t]
         for _ in range(iterations):
             d.qpos[:] = q
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
+            mujoco.mj_kinematics(m, d)  # pyright: ignore[reportAttributeAccessIssue]
+            mujoco.mj_comPos(m, d)  # pyright: ignore[reportAttributeAccessIssue]
             e = np.concatenate([pos[t] - d.site_xpos[sid],
                                 _orientation_error(d.site_xmat[sid].reshape(3, 3), rot_des)])
             if np.linalg.norm(e) < tol:
                 break
-            mujoco.mj_jacSite(m, d, jacp, jacr, sid)
+            mujoco.mj_jacSite(m, d, jacp, jacr, sid)  # pyright: ignore[reportAttributeAccessIssue]
             jac = np.concatenate([jacp, jacr])[:, :n_arm]
             q[:n_arm] += jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), e)
         d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
+        mujoco.mj_kinematics(m, d)  # pyright: ignore[reportAttributeAccessIssue]
         err[t] = np.linalg.norm(np.concatenate([pos[t] - d.site_xpos[sid],
                                                 _orientation_error(d.site_xmat[sid].reshape(3, 3), rot_des)]))
         out[t] = q
