@@ -33,14 +33,18 @@ def as_float_array(name: str, x, *, min_ndim: int = 0) -> jax.Array:
 
 def check_finite(name: str, x: jax.Array, where: jax.Array | None = None) -> jax.Array:
     """Raise ValueError (concrete) or a runtime error (traced) if `x` has NaN/inf where `where` holds."""
+    if is_concrete(x) and (where is None or is_concrete(where)):
+        # on the host: a concrete check compiles nothing (jnp here compiled a program per shape)
+        bad = ~np.isfinite(np.asarray(x))
+        if where is not None:
+            bad = bad & np.asarray(where)
+        if bool(np.any(bad)):
+            raise ValueError(f"{name} contains {int(np.sum(bad))} non-finite value(s) (NaN or inf); clean or mask "
+                             "them.")
+        return x
     bad = ~jnp.isfinite(x)
     if where is not None:
         bad = bad & where
-    if is_concrete(x) and (where is None or is_concrete(where)):
-        if bool(np.any(np.asarray(bad))):
-            n = int(np.sum(np.asarray(bad)))
-            raise ValueError(f"{name} contains {n} non-finite value(s) (NaN or inf); clean or mask them.")
-        return x
     return eqx.error_if(x, jnp.any(bad), f"{name} contains non-finite values (NaN or inf).")
 
 

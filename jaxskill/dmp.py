@@ -55,20 +55,20 @@ class DMP(eqx.Module):
     """A fitted DMP.
 
     Attributes:
-        weights: ``(D, N)`` forcing-term weights.
-        start: ``(D,)`` start position.
-        goal: ``(D,)`` goal position.
-        tau: duration in s (scalar).
-        stiffness: ``(D,)`` transformation-system stiffness ``K`` (damping is ``2 sqrt(K)``).
+        weights: ``(..., D, N)`` forcing-term weights (leading axes: a batch of demonstrations).
+        start: ``(..., D)`` start position.
+        goal: ``(..., D)`` goal position.
+        tau: duration in s (a scalar, shared by a batch fitted at once, or one per item).
+        stiffness: ``(..., D)`` transformation-system stiffness ``K`` (damping is ``2 sqrt(K)``).
         formulation: ``"park"``, ``"ijspeert"`` or ``"movement_primitives"`` (static).
         overlap: value of a kernel at its neighbours' centres (static; sets the widths).
     """
 
-    weights: Float[Array, "D N"]
-    start: Float[Array, " D"]
-    goal: Float[Array, " D"]
-    tau: Float[Array, ""]
-    stiffness: Float[Array, " D"]
+    weights: Float[Array, "*batch D N"]
+    start: Float[Array, "*batch D"]
+    goal: Float[Array, "*batch D"]
+    tau: Float[Array, "*#batch"]
+    stiffness: Float[Array, "*batch D"]
     formulation: str = eqx.field(static=True)
     overlap: float = eqx.field(static=True, default=0.8)
 

@@ -47,7 +47,8 @@ and gets global arrays back (``jax.experimental.multihost_utils.process_allgathe
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import jax
 import jax.core

@@ -464,7 +464,8 @@ def test_bad_inputs_raise(call, match):
 def test_bad_types_raise():
     with pytest.raises(TypeError, match="x must be"):
         C.admittance_step(None, Z3, Z3, Z3, 1.0, 1.0, 0.1)
-    with pytest.raises(TypeError, match="fk must be callable"):
+    # the library's own check; under the tests' run-time type checking its annotation speaks first
+    with pytest.raises(TypeError, match="fk must be callable|parameter 'fk'"):
         C.ik_dls(None, Z3, Z3[:2])
 
 

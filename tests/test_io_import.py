@@ -713,5 +713,5 @@ def test_load_trajectory(tmp_path, bag2):
     np.savez(tmp_path / "arr.npz", q=np.zeros((10, 2)))
     tr = load_trajectory(tmp_path / "arr.npz", dt=0.1)
     assert tr.channels == ["q"] and tr.labels == ["q 1", "q 2"] and tr.dt == 0.1
-    with pytest.raises(ValueError, match="no time column or array; pass dt"):
+    with pytest.raises(ValueError, match="no time column or array; pass the sample period"):
         load_trajectory(tmp_path / "arr.npz")

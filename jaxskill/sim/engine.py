@@ -13,7 +13,8 @@ from __future__ import annotations
 import os
 import pathlib
 import warnings
-from typing import Callable, TypeAlias
+from collections.abc import Callable
+from typing import TypeAlias
 
 import equinox as eqx
 import jax
