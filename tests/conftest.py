@@ -56,6 +56,39 @@ def x64():
         yield
 
 
+_TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
+_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+
+
+@contextlib.contextmanager
+def count_traces():
+    """Count what JAX traces and compiles inside the block: ``{"traces": n, "compiles": m}`` (every jit trace to a
+    jaxpr and every XLA compile, op-by-op dispatch included)."""
+    box = {"traces": 0, "compiles": 0}
+
+    def listener(event, duration, **kwargs):
+        if event == _TRACE_EVENT:
+            box["traces"] += 1
+        elif event == _COMPILE_EVENT:
+            box["compiles"] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield box
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+
+
+def assert_no_retrace(fn, *args, **kwargs):
+    """A public kernel called the way a user calls it, twice with the same shapes: the second call traces and
+    compiles nothing (it is compiled once, the configuration handled as static). Returns the first result."""
+    out = jax.block_until_ready(fn(*args, **kwargs))
+    with count_traces() as box:
+        jax.block_until_ready(fn(*args, **kwargs))
+    assert box == {"traces": 0, "compiles": 0}, f"{getattr(fn, '__name__', fn)} retraced on a second call: {box}"
+    return out
+
+
 def assert_close(a, b, rtol, atol=0.0):
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=atol)
 

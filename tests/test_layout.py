@@ -99,3 +99,15 @@ def test_import_starts_no_jax_backend_and_loads_no_mjx():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["False", "False", "False"], out.stdout
+
+
+def test_the_retrace_check_sees_an_unjitted_kernel():
+    """The suite's no-retrace check (conftest.assert_no_retrace) fails on a kernel that jits a new function per call."""
+    import jax
+    import jax.numpy as jnp
+    from conftest import assert_no_retrace
+
+    jitted = jax.jit(lambda x: jnp.sin(x) * 2)
+    assert_no_retrace(jitted, jnp.ones(3))
+    with pytest.raises(AssertionError, match="retraced"):
+        assert_no_retrace(lambda x: jax.jit(lambda y: jnp.cos(y) + 1)(x), jnp.ones(3))
