@@ -23,6 +23,16 @@ class Head(eqx.Module):
 
 def _make(seed: int, width: int = 4, depth: int = 2, *, update: bool = True) -> dict:
     """Training state: MLP, a module with static/non-array fields, adam state, BatchNorm state, f64 and i32 arrays."""
+    model, head, opt_state, bn_state = _networks(seed, width, depth, update)
+    k3 = jax.random.split(jax.random.key(seed), 3)[2]
+    extras = {"x64": jax.random.uniform(k3, (7,), dtype=jnp.float64), "counts": jnp.arange(4, dtype=jnp.int32) * seed,
+              "np": np.linspace(0.0, 1.0, 3) / 3.0, "lr": 1e-3, "nothing": None,
+              "rng": jax.random.split(jax.random.key(seed, impl="rbg"), 2)}
+    return {"model": model, "head": head, "opt": opt_state, "bn": bn_state, "extras": extras}
+
+
+@eqx.filter_jit  # one program per (seed, width, depth): op by op, building these states compiled ~150 small ones
+def _networks(seed: int, width: int, depth: int, update: bool):
     k1, k2, k3 = jax.random.split(jax.random.key(seed), 3)
     model = eqx.nn.MLP(3, 2, width, depth, key=k1)
     head = Head(eqx.nn.Linear(2, 1, key=k2), 0.5, jax.nn.tanh)
@@ -34,10 +44,7 @@ def _make(seed: int, width: int = 4, depth: int = 2, *, update: bool = True) -> 
         grads = eqx.filter_grad(lambda m: jnp.sum(jax.vmap(m)(x) ** 2))(model)
         _, opt_state = opt.update(grads, opt_state, eqx.filter(model, eqx.is_array))
         _, bn_state = jax.vmap(bn, axis_name="batch", in_axes=(0, None), out_axes=(0, None))(x, bn_state)
-    extras = {"x64": jax.random.uniform(k3, (7,), dtype=jnp.float64), "counts": jnp.arange(4, dtype=jnp.int32) * seed,
-              "np": np.linspace(0.0, 1.0, 3) / 3.0, "lr": 1e-3, "nothing": None,
-              "rng": jax.random.split(jax.random.key(seed, impl="rbg"), 2)}
-    return {"model": model, "head": head, "opt": opt_state, "bn": bn_state, "extras": extras}
+    return model, head, opt_state, bn_state
 
 
 def _arrays(tree):
@@ -214,7 +221,7 @@ def test_interrupted_save_is_ignored(x64, tmp_path, monkeypatch):
     leftovers = [p.name for p in tmp_path.iterdir() if "orbax-checkpoint-tmp" in p.name]
     assert leftovers and leftovers[0].startswith("2.")
     (tmp_path / "9.orbax-checkpoint-tmp-1234").mkdir()  # a stray temporary folder is not a step either
-    json.dump({}, open(tmp_path / "9.orbax-checkpoint-tmp-1234" / "_CHECKPOINT_METADATA", "w"))
+    (tmp_path / "9.orbax-checkpoint-tmp-1234" / "_CHECKPOINT_METADATA").write_text(json.dumps({}))
     assert checkpoint.latest_step(tmp_path) == 1
     restored, _, step = checkpoint.restore(tmp_path, _make(0))
     assert step == 1

@@ -1,4 +1,3 @@
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -14,10 +13,14 @@ def test_plots_write_pngs(tmp_path):
     g2, _, _ = dmp.rollout(dmp.scale_channels(m, 2.0, [1]), 200, 0.005)
     plot.dmp_reproduction(y, x, 0.005, labels=["x (m)", "K (N/m)"], generalized={"stiffness x2": g2},
                           path=tmp_path / "dmp.png")
-    data = np.random.default_rng(0).normal(size=(300, 2)) + np.repeat([[0, 0], [4, 1], [1, 5]], 100, 0)
-    fit, _ = gmm.fit_gmm(jax.random.PRNGKey(0), data, 3)
+    # models given, not fitted: the figures are under test here (the fits have tests of their own)
+    centres = np.array([[0.0, 0.0], [4.0, 1.0], [1.0, 5.0]])
+    data = np.random.default_rng(0).normal(size=(300, 2)) + np.repeat(centres, 100, 0)
+    fit = gmm.GMM(jnp.full(3, 1 / 3), jnp.asarray(centres), jnp.tile(jnp.eye(2), (3, 1, 1)))
     plot.gmm_ellipses(fit, data, labels=["a", "b"], path=tmp_path / "gmm.png")
-    model, _ = hsmm.fit_hsmm(jax.random.PRNGKey(0), jnp.asarray(y)[None], 3, n_iter=5)
+    model = hsmm.HSMM(jnp.array([1.0, 0.0, 0.0]), jnp.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
+                      jnp.full(3, 66.0), jnp.full(3, 10.0), jnp.asarray([[0.1, 0.2], [0.8, 0.5], [0.3, 0.8]]),
+                      jnp.tile(0.05 * jnp.eye(2), (3, 1, 1)), 120)
     mean, _, h = hsmm.hsmm_gmr(model, y[:, :1], [0], [1])
     plot.hsmm_states(t, y[:, :1], {"K": mean[:, 0]}, h, demos={"K": y[None, :, 1]}, path=tmp_path / "hsmm.png")
     for name in ("dmp", "gmm", "hsmm"):

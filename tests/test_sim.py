@@ -60,7 +60,9 @@ def _pd_policy_pair(arm, q_target):
     return policy, policy_np
 
 
-@pytest.mark.parametrize("scene", ["ur5", "iiwa7", "band"])
+# one scene in the fast suite: each is a float64 MJX program of its own (~12 s to compile on 2 cores)
+@pytest.mark.parametrize("scene", ["ur5", pytest.param("iiwa7", marks=pytest.mark.slow),
+                                   pytest.param("band", marks=pytest.mark.slow)])
 def test_mjx_step_matches_native(x64, scene):
     """The same controlled step from the same state: qpos, qvel within 1e-5 after 100 steps."""
     arm = band.build() if scene == "band" else engine.load(scene)
@@ -220,6 +222,7 @@ def test_pushing_conditions():
 # --------------------------------------------------------------------------- water lifting (the adaptive-skills paper)
 
 
+@pytest.mark.slow  # the lifting task end to end (IK path + a vmapped rollout: ~40 s of compiling)
 def test_lifting_payloads_and_stiffness():
     arm = lifting.build()
     g = lifting.LiftGeometry()
@@ -244,6 +247,7 @@ def subject():
     return human.default_subject(), jnp.asarray(human.POSTURE_ZHANG2025)
 
 
+@pytest.mark.slow  # a 20 s trial through the rig end to end; its parts have fast tests
 def test_rig_position_protocol_identifies_the_coupled_human(subject):
     """sin^2 perturbations through the UR5's position servo: K within 5 %, B within 10 %."""
     arm, q = subject
@@ -288,6 +292,7 @@ def test_rig_force_protocol_identifies_the_coupled_human(subject):
         rig.simulate_trial(jax.random.PRNGKey(1), arm, q, 0.3, perturb.sin2_schedule(jax.random.PRNGKey(0), 2.0, 500.0))
 
 
+@pytest.mark.slow  # three band-rollout programs (~25 s of compiling)
 def test_batched_model_fields_vmap_like_per_item_models(band_skill):
     """Model fields batched with in_axes (mujoco_playground style) = one model per variation."""
     g, _, path, arm, d0 = band_skill

@@ -79,7 +79,7 @@ def test_reparameterization_respects_bounds():
     assert jax.vmap(lambda q: tune.constrain(q, task, bounds).scale)(batch).shape == (2, 3)
 
 
-def test_bad_input_raises_naming_the_argument():
+def test_bad_input_raises_naming_the_argument(task32):
     task = _offline_task()
     with pytest.raises(ValueError, match="stiffness_min"):
         tune.Bounds(stiffness_min=-10.0)
@@ -114,13 +114,14 @@ def test_bad_input_raises_naming_the_argument():
     with pytest.raises(ValueError, match="n must be"):
         tune.sample_variations(jax.random.PRNGKey(0), 0)
     # an unreachable goal of the path (its start out of the arm's reach) and a NaN path
+    # (on the module's scene: its inverse kinematics is compiled once)
     path = task.path + jnp.asarray([3.0, 0.0, 0.0], task.path.dtype)
     with pytest.raises(ValueError, match="path"):
-        tune.make_task(path, _stiffness_dmp(jnp.float32), geometry=FAST)
+        tune.make_task(path, _stiffness_dmp(jnp.float32), geometry=FAST, arm=task32.arm)
     with pytest.raises(ValueError, match="path"):
-        tune.make_task(task.path.at[5, 2].set(np.nan), _stiffness_dmp(jnp.float32), geometry=FAST)
+        tune.make_task(task.path.at[5, 2].set(np.nan), _stiffness_dmp(jnp.float32), geometry=FAST, arm=task32.arm)
     with pytest.raises(ValueError, match="stiffness_dmp"):
-        tune.make_task(task.path[:-50], _stiffness_dmp(jnp.float32), geometry=FAST)
+        tune.make_task(task.path[:-50], _stiffness_dmp(jnp.float32), geometry=FAST, arm=task32.arm)
 
 
 @pytest.mark.slow  # ~1-2 min, nearly all of it compiling the float64 gradient through the rollout; the fast

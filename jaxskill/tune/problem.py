@@ -137,7 +137,7 @@ def make_task(path, stiffness_dmp: dmp_.DMP, *, pounds: float = 20.0, geometry=N
     if abs(float(stiffness_dmp.tau) - duration) > 0.5 * dt:
         raise ValueError(f"stiffness_dmp lasts {float(stiffness_dmp.tau):.4f} s but path {duration:.4f} s "
                          f"({path.shape[0]} samples every {dt} s).")
-    ik = jax.jit(lambda p: engine.inverse_kinematics(arm, p))(path[0])  # jitted: 3x faster than eager here
+    ik = engine.inverse_kinematics(arm, path[0])  # compiled once per scene
     if not bool(ik.converged):
         raise ValueError(f"path starts at {np.asarray(path[0]).tolist()}, out of the arm's reach "
                          f"(IK error {float(ik.error):.3g}).")
