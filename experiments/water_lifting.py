@@ -1,7 +1,7 @@
 """The adaptive-skills paper: segment, align and encode the water-lifting skill, then lift a full bottle in MJX.
 
 1. Six synthetic demonstrations (:func:`jaxskill.synth.water.water_lifting_demonstrations`: 7 joint angles and a
-   stiffness indicator at 100 Hz, four with half a bottle and two with one third, as in the seed) are
+   stiffness indicator at 100 Hz, four with half a bottle and two with one third, as in the paper) are
    segmented by the BP-AR-HMM (:func:`jaxskill.segment.segment`, the adaptive-skills paper eq. 1-7) into sub-skills:
    Hamming error after Hungarian label matching, boundary F1 within +-0.25 s, whether reach and approach
    share a feature, how many distinct features there are (the adaptive-skills paper Fig. 5).
@@ -246,7 +246,7 @@ def main(argv=None):
                    channels=(0, 1, -1), names=("q1 (rad)", "q2 (rad)", "stiffness"), path=out / "alignment.png")
     print("alignment:", json.dumps(results["alignment"]))
 
-    # the segment boundaries found, per demonstration, where every demonstration has the seed's four
+    # the segment boundaries found, per demonstration, where every demonstration has the paper's four
     # sequences (the generalization below moves the goal of the third); the true ones otherwise
     truth = np.asarray(demos.segment_boundaries())
     use_found = all(len(b) == truth.shape[1] - 2 for b in found_b)

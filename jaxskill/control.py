@@ -29,6 +29,10 @@ are cast to it).
 Input checks follow :mod:`jaxskill._checks`: wrong shapes raise ``ValueError`` (naming the argument, the
 expected and the received shape) at trace time; a negative gain raises ``ValueError`` when its value is
 known and an ``eqx.error_if`` runtime error under jit/vmap.
+
+Why written here: the rotation log map and damped least squares are a few lines each that must run inside
+scans under jit, vmap and grad. jaxlie (JAX) does the SO(3) part, but brings tyro and typeguard for it;
+scipy and pytransform3d (numpy) are the tests' references instead.
 """
 
 from __future__ import annotations

@@ -13,13 +13,13 @@ of the stiffness, so the operator is already stiffer where the approach ends and
 
 The generator follows that account. Five phases (:data:`PHASES`) map onto three primitives
 (:data:`PRIMITIVES`, :data:`PHASE_PRIMITIVE` = ``(0, 1, 0, 2, 2)``). Each primitive is a linear dynamical
-system of its own, so that the seed's model, a VAR(1) per feature on the seed's preprocessing (20 Hz,
+system of its own, so that the paper's model, a VAR(1) per feature on the paper's preprocessing (20 Hz,
 first differences normalized per channel), tells them apart, and the two transports share one:
 
 * **transport** (reach the bottle, approach the obstacle): a horizontal sweep around the base, joints
   ``j1`` and ``j3`` along one fixed joint-space direction at one cruise speed (a trapezoidal velocity
   profile: ``x_t = x_{t-1} + v``, translation-invariant, so the two transports are one system that
-  only starts and ends elsewhere, the seed's "differing in reaching to different objectives"); the
+  only starts and ends elsewhere, the paper's "differing in reaching to different objectives"); the
   indicator is held (at the base while reaching, at the holding level while carrying the bottle).
 * **grasp** (pick the handle): the hand settles onto the handle, every offset from the grasp posture
   decaying at ``_SETTLE`` per second while the wrist circles in the (``j5``, ``j7``) plane at ``_TURN``
@@ -35,7 +35,7 @@ first differences normalized per channel), tells them apart, and the two transpo
   is one linear system for every load: its peak follows from its start (the adaptive-skills paper Fig. 7(a) generalizes
   exactly that start, the approach's goal). A load-dependent rise instead (the first version) made the
   sampler give a one-third-bottle lift a feature of its own: from the same state, one VAR(1) cannot rise
-  to two peaks. As in the seed, lift and place are one
+  to two peaks. As in the paper, lift and place are one
   sequence, so the demonstrations hold four segments of three distinct primitives.
 
 Motions start and stop with short ramps, and every primitive adds colored (first-order, correlation
@@ -55,6 +55,10 @@ sample, the fractional sample index of the demonstration (the convention of
 exactly. Per demonstration the bottle's place along the sweep, the base and holding stiffness and the
 noise vary; all random draws are independent of the load, so the same key with another load changes
 only the stiffness from the grip on, by a constant from the end of the pick on.
+
+The monotone cubic is written here (a few lines of numpy) rather than taken from
+``scipy.interpolate.PchipInterpolator``: scipy's end slopes differ from this one's, which would shift every
+synthetic demonstration and the figures measured on them; the interior slopes are the same.
 """
 
 from __future__ import annotations
@@ -80,7 +84,7 @@ PHASE_PRIMITIVE = (0, 1, 0, 2, 2)
 NOMINAL_DURATIONS = (1.5, 1.0, 1.5, 1.25, 1.25)  # s
 # payload in kg: a 0.05 kg bottle and a fraction of 0.5 kg of water (as jaxskill.sim.lifting.PAYLOADS)
 LOADS = {"third": 0.05 + 0.5 / 3, "half": 0.05 + 0.5 / 2, "full": 0.05 + 0.5}
-# the seed's order: demonstrations 1, 3, 5, 6 with half a bottle, 2 and 4 with one third
+# the paper's order: demonstrations 1, 3, 5, 6 with half a bottle, 2 and 4 with one third
 SEED_LOADS = ("half", "third", "half", "third", "half", "half")
 BASE_STIFFNESS = 0.15  # indicator while moving freely
 _LIFT_OFFSET, _LIFT_PER_KG = 0.2, 1.2  # peak indicator = offset + per_kg * payload
@@ -172,7 +176,7 @@ class WaterDemos(eqx.Module):
         return 1.0 / self.fs
 
     def observations(self) -> Float[Array, "N T 8"]:
-        """The seed's 8-dimensional observations: the 7 joint angles then the stiffness indicator."""
+        """The paper's 8-dimensional observations: the 7 joint angles then the stiffness indicator."""
         return jnp.concatenate([self.q, self.stiffness[..., None]], axis=-1)
 
     def aligned(self) -> Float[Array, "N L 8"]:
@@ -333,11 +337,11 @@ def water_lifting_demonstrations(key, n_demos: int = 6, *, load: str | Sequence[
     Args:
         key: PRNG key. Demonstration ``i`` uses ``fold_in(key, i)``, so the first demonstrations do not
             change with ``n_demos``, and no draw depends on ``load``.
-        n_demos: number of demonstrations (6 in the seed).
-        load: ``"half"`` or ``"third"`` (the seed's two conditions; ``"full"`` is accepted as the ground
-            truth of the seed's generalization target), or one name per demonstration, e.g.
-            :data:`SEED_LOADS` (four half, two third, in the seed's order).
-        fs: sample rate, Hz (the seed records at 100 Hz).
+        n_demos: number of demonstrations (6 in the paper).
+        load: ``"half"`` or ``"third"`` (the paper's two conditions; ``"full"`` is accepted as the ground
+            truth of the paper's generalization target), or one name per demonstration, e.g.
+            :data:`SEED_LOADS` (four half, two third, in the paper's order).
+        fs: sample rate, Hz (the paper records at 100 Hz).
         jitter: spread of the phase durations: each is scaled by a factor in ``[1 - jitter, 1 + jitter]``
             and the whole demonstration by one in ``[0.9, 1.1]``; in ``[0, 0.5)``.
         joint_noise: s.d. of the colored motor noise on the joint angles, rad (times the primitive's
