@@ -89,6 +89,21 @@ def assert_no_retrace(fn, *args, **kwargs):
     return out
 
 
+@contextlib.contextmanager
+def raises_naming(name: str, match: str, error: type[Exception] = ValueError):
+    """The library's own ``error`` matching ``match`` for a bad ``name``; or, where the argument's annotation
+    already rules the value out (a ``Literal`` option), the TypeError of the tests' run-time type checking,
+    which names ``name`` first (users, without the checker, get the library's message)."""
+    import re
+
+    with pytest.raises((error, TypeError)) as info:
+        yield info
+    msg = str(info.value)
+    if isinstance(info.value, error) and re.search(match, msg):
+        return
+    assert isinstance(info.value, TypeError) and f"parameter '{name}'" in msg, msg
+
+
 def assert_close(a, b, rtol, atol=0.0):
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=atol)
 

@@ -1,10 +1,12 @@
 import json
 import os
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import raises_naming
 
 from jaxskill import io
 from jaxskill.synth import human as H
@@ -69,7 +71,7 @@ def test_npz_validation_names_the_field(rec, tmp_path, edit, match):
         d = {k: np.array(data[k]) for k in data.files}
     edit(d)
     np.savez(tmp_path / "bad.npz", **d)
-    with pytest.raises(ValueError, match=match):
+    with raises_naming(match.split("'")[1] if "'" in match else "time", match):
         io.load(tmp_path / "bad.npz")
 
 
@@ -108,7 +110,7 @@ def test_atomic_write_keeps_old_file_on_failure(tmp_path):
     target.write_text("old")
 
     def fail(tmp):
-        open(tmp, "w").write("partial")
+        Path(tmp).write_text("partial")
         raise RuntimeError("disk full")
 
     with pytest.raises(RuntimeError):
@@ -120,7 +122,7 @@ def test_atomic_write_keeps_old_file_on_failure(tmp_path):
 def test_atomic_write_gives_ordinary_permissions(tmp_path):
     old = os.umask(0o022)
     try:
-        out = io.atomic_write(tmp_path / "g.txt", lambda tmp: open(tmp, "w").write("new"))
+        out = io.atomic_write(tmp_path / "g.txt", lambda tmp: Path(tmp).write_text("new"))
     finally:
         os.umask(old)
     assert out.read_text() == "new" and (out.stat().st_mode & 0o777) == 0o644

@@ -590,9 +590,11 @@ def test_synthetic_pulse_experiment_at_2khz_bag_gives_the_in_memory_K(tmp_path):
     ("units", {"speed": "m/s"}, r"ImportOptions\.units: unknown role 'speed'; expected some of \['time'"),
 ])
 def test_import_options_name_the_field_the_expected_and_what_came(field, value, match):
+    from conftest import raises_naming
+
     from jaxskill.io import ImportOptions
 
-    with pytest.raises(ValueError, match=match):
+    with raises_naming(field, match):
         ImportOptions(**{field: value})
 
 
@@ -608,7 +610,9 @@ def test_import_options_frozen_normalized_replace():
         o.fs = 200.0
     assert ImportOptions(sources={}, offsets={}, units={}) == ImportOptions()
     assert o.replace(on_nan="interpolate").on_nan == "interpolate" and o.on_nan == "raise"
-    with pytest.raises(ValueError, match="ImportOptions.on_nan"):
+    from conftest import raises_naming
+
+    with raises_naming("on_nan", "ImportOptions.on_nan"):
         o.replace(on_nan="bridge")
     with pytest.raises(TypeError, match=r"unknown import option\(s\) \['fps'\]"):
         o.replace(fps=100.0)

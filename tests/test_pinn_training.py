@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -215,7 +216,7 @@ def test_bad_training_input_is_named(windows):
     bad.x[3, 5, 0] = np.nan
     with pytest.raises(ValueError, match=r"train.x has non-finite values .* \[3\]"):
         T.fit(bad, val, T.TrainConfig(batch_size=16, max_epochs=1), progress=False)
-    short = dataclasses.replace(train, x=train.x[:, :40])
+    short = eqx.tree_at(lambda w: w.x, train, train.x[:, :40])  # as if built by hand, past the annotation
     with pytest.raises(ValueError, match=r"\(N, 49, 37\)"):
         T.fit(short, val, T.TrainConfig(batch_size=16, max_epochs=1), progress=False)
     with pytest.raises(ValueError, match="fewer than one batch"):

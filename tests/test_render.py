@@ -1,7 +1,7 @@
 """Rollout animations: frame selection, joint angles from a tool path, every available backend, files."""
 
-from typing import NamedTuple
-
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from PIL import Image
@@ -20,14 +20,14 @@ def band_scene():
 
 
 def _decode(path):
-    im = Image.open(path)
     frames = []
-    try:
-        while True:
-            frames.append(np.asarray(im.convert("RGB")))
-            im.seek(im.tell() + 1)
-    except EOFError:
-        pass
+    with Image.open(path) as im:
+        try:
+            while True:
+                frames.append(np.asarray(im.convert("RGB")))
+                im.seek(im.tell() + 1)
+        except EOFError:
+            pass
     return np.stack(frames)
 
 
@@ -71,7 +71,8 @@ def _check_animation(frames, path, n):
     assert decoded.shape == frames.frames.shape
     # GIF palettes are lossy; the decoded frames stay close to the rendered ones
     assert np.abs(decoded.astype(int) - frames.frames).mean() < 12
-    assert Image.open(path).info.get("loop") == 0
+    with Image.open(path) as im:
+        assert im.info.get("loop") == 0
 
 
 def test_matplotlib_fallback_animates(band_scene, tmp_path):
@@ -149,13 +150,6 @@ def test_mp4(tmp_path):
 # --------------------------------------------------------------------------- the pushing and lifting tasks
 
 
-class _Push(NamedTuple):
-    """The fields of a PushRollout that pushing.animate draws."""
-
-    uv: np.ndarray
-    bottle: np.ndarray
-
-
 def _scripted_push(dt=0.002, duration=3.0):
     """A push-push tip path (press the button 25 mm, move over, push the bottle 60 mm) and the bottle's
     slide: what a successful rollout looks like, without running MJX."""
@@ -166,7 +160,9 @@ def _scripted_push(dt=0.002, duration=3.0):
     u = np.interp(t, knots, [0.10, 0.225, 0.10, 0.10, 0.30, 0.41, 0.41])
     v = np.interp(t, knots, [0.0, 0.0, 0.0, 0.15, 0.15, 0.15, 0.15])
     bottle = np.maximum(u - pushing.PushScene().bottle_contact.item(), 0.0)
-    return _Push(np.stack([u, v], axis=1), bottle)
+    zero = jnp.zeros(len(t))  # what pushing.animate does not draw
+    return pushing.PushRollout(uv=jnp.asarray(np.stack([u, v], axis=1)), force=zero, bottle=jnp.asarray(bottle),
+                               depth=zero, k=zero, f_ff=zero, margins=jnp.zeros(2), pushed=jnp.zeros(2, bool))
 
 
 def _check_follows(scene, anim, tool_pos, extra_qpos):
@@ -208,7 +204,7 @@ def test_pushing_animation_follows_the_tool_path(tmp_path):
     assert run.bottle[-1] > 0.05
     assert _decode(tmp_path / "pushing.gif").shape == (10, 96, 128, 3)
     with pytest.raises(ValueError, match="one reproduction"):
-        pushing.animate(None, _Push(run.uv[None], run.bottle[None]), arm=scene)
+        pushing.animate(None, jax.tree.map(lambda a: a[None], run), arm=scene)
 
 
 def test_lifting_animation_carries_the_bottle(tmp_path):

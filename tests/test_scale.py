@@ -19,7 +19,7 @@ from functools import partial
 from pathlib import Path
 
 import pytest
-from conftest import float64
+from conftest import float64, raises_naming
 
 N_DEV = 4
 FAST = ("identify", "dmp", "dmp_batched", "gmm", "hsmm", "errors")
@@ -79,7 +79,7 @@ def test_input_errors_in_process():
         scale.map(lambda a, b: a + b, jnp.ones(3), jnp.ones(4))
     with pytest.raises(ValueError, match="no argument as batched"):
         scale.map(lambda a: a, jnp.ones(3), in_axes=(None,))
-    with pytest.raises(TypeError, match="mesh must be a jax.sharding.Mesh"):
+    with raises_naming("mesh", "mesh must be a jax.sharding.Mesh", TypeError):
         scale.shard(jnp.ones(3), mesh="gpu")
     with pytest.raises(TypeError, match="argument 0: every leaf must be an array"):
         scale.map(lambda a: a, ["text"])

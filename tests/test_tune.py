@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import raises_naming
 
 from jaxskill import dmp, tune
 from jaxskill.sim import band
@@ -101,7 +102,7 @@ def test_bad_input_raises_naming_the_argument(task32):
         tune.init_params(task, damping_ratio=5.0)
     var = tune.Variations(jnp.ones(2), jnp.ones(2), jnp.full(2, FAST.pole_top))
     for steps in (0, -3, 2.5):
-        with pytest.raises(ValueError, match="steps"):
+        with raises_naming("steps", "steps"):
             tune.tune(task, var, steps=steps)
     with pytest.raises(ValueError, match="train"):
         tune.tune(task, var, steps=1, train=("stiffness",))

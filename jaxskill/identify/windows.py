@@ -87,14 +87,14 @@ def extract_windows(x, onset, start: int, length: int):
 
 
 class Windows(eqx.Module):
-    """Perturbation windows projected on their signed axis: ``(n, L)`` force (N), acc (m/s^2),
-    vel (m/s), disp (m); ``axis``, ``sign`` ``(n,)``; ``valid`` ``(n,)`` windows inside the record
+    """Perturbation windows projected on their signed axis: ``(n, L)`` force (N), acc (m/s^2), vel (m/s),
+    disp (m) (``(n, L, 3)`` unprojected); ``axis``, ``sign`` ``(n,)``; ``valid`` ``(n,)`` windows inside the record
     and after the discarded lead-in; ``fs`` the window rate (Hz)."""
 
-    force: Float[Array, "n L"]
-    acc: Float[Array, "n L"]
-    vel: Float[Array, "n L"]
-    disp: Float[Array, "n L"]
+    force: Float[Array, "n L *xyz"]
+    acc: Float[Array, "n L *xyz"]
+    vel: Float[Array, "n L *xyz"]
+    disp: Float[Array, "n L *xyz"]
     axis: Int[Array, " n"]
     sign: Int[Array, " n"]
     valid: Bool[Array, " n"]

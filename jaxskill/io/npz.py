@@ -35,21 +35,23 @@ def load_npz(path: str | os.PathLike) -> Recording:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"recording file not found: {path}")
-    try:
-        data = np.load(path, allow_pickle=False)
-    except Exception as err:  # zip errors, truncated files
-        raise ValueError(f"{path}: not a readable .npz recording ({err}).") from err
-    with data:
-        if "__meta__" not in data:
-            raise ValueError(f"{path}: missing '__meta__' entry; not a jaxskill recording.")
-        meta = json.loads(str(data["__meta__"]))
-        fields = {}
-        for k in data.files:
-            if k == "__meta__":
-                continue
-            if k not in _ARRAY_FIELDS:
-                raise ValueError(f"{path}: unknown field '{k}'; expected some of {list(_ARRAY_FIELDS)}.")
-            fields[k] = np.asarray(data[k])
+    # our own handle: numpy leaves the file open when a truncated zip fails to parse
+    with open(path, "rb") as fh:
+        try:
+            data = np.load(fh, allow_pickle=False)
+        except Exception as err:  # zip errors, truncated files
+            raise ValueError(f"{path}: not a readable .npz recording ({err}).") from err
+        with data:
+            if "__meta__" not in data:
+                raise ValueError(f"{path}: missing '__meta__' entry; not a jaxskill recording.")
+            meta = json.loads(str(data["__meta__"]))
+            fields = {}
+            for k in data.files:
+                if k == "__meta__":
+                    continue
+                if k not in _ARRAY_FIELDS:
+                    raise ValueError(f"{path}: unknown field '{k}'; expected some of {list(_ARRAY_FIELDS)}.")
+                fields[k] = np.asarray(data[k])
     for k, unit in meta.get("units", {}).items():
         if k in fields:
             fields[k] = fields[k] * _factor(path, k, unit)

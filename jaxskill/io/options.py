@@ -6,7 +6,7 @@ import dataclasses
 import math
 import numbers
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Literal, get_args
 
 from .recording import UNITS
@@ -88,7 +88,7 @@ class ImportOptions:
         skiprows: preamble lines before the header row.
     """
 
-    sources: Mapping[str, str | tuple[str, ...]] | None = None
+    sources: Mapping[str, str | Sequence[str]] | None = None  # sequences are stored as tuples
     events: str | os.PathLike | None = None
     clock: str | None = None
     fs: float | None = None

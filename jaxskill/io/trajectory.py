@@ -139,18 +139,20 @@ def _read_arrays(path: Path, channels, dt) -> tuple[np.ndarray, float, list[str]
 def _npz_columns(path: Path, channels):
     """``(arrays by name, time or None, channels)`` of a ``.npz``: a jaxskill recording's fields
     (default channel ``position``) or its arrays."""
-    try:
-        npz = np.load(path, allow_pickle=False)
-    except Exception as err:  # zip errors, truncated or pickled files
-        raise ValueError(f"{path}: not a readable .npz file ({err}).") from err
-    with npz as data:
-        if "__meta__" in data.files:  # a jaxskill recording: its fields
-            rec = load_npz(path)
-            fields = {"position": rec.position, "force": rec.force, "joint_angles": rec.joint_angles,
-                      "activation": rec.activation}
-            cols = {k: np.asarray(v) for k, v in fields.items() if v is not None}
-            return cols, np.asarray(rec.time), channels or ["position"]
-        cols = {k: np.asarray(data[k], float) for k in data.files}
+    with open(path, "rb") as fh:  # our own handle: numpy leaves it open when a truncated zip fails to parse
+        try:
+            npz = np.load(fh, allow_pickle=False)
+        except Exception as err:  # zip errors, truncated or pickled files
+            raise ValueError(f"{path}: not a readable .npz file ({err}).") from err
+        with npz as data:
+            recording = "__meta__" in data.files
+            cols = {} if recording else {k: np.asarray(data[k], float) for k in data.files}
+    if recording:  # a jaxskill recording: its fields
+        rec = load_npz(path)
+        fields = {"position": rec.position, "force": rec.force, "joint_angles": rec.joint_angles,
+                  "activation": rec.activation}
+        cols = {k: np.asarray(v) for k, v in fields.items() if v is not None}
+        return cols, np.asarray(rec.time), channels or ["position"]
     return cols, cols.pop("time", cols.pop("t", None)), channels
 
 

@@ -166,12 +166,17 @@ def load(path: str | os.PathLike) -> WindowSet:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no window set at {path}.")
-    with np.load(path) as data:
-        names = [f.name for f in dataclasses.fields(WindowSet)]
-        missing = [n for n in names if n not in data.files]
-        if missing:
-            raise ValueError(f"{path} is not a window set: missing fields {missing}.")
-        ws = WindowSet(**{n: data[n] for n in names})
+    with open(path, "rb") as fh:  # our own handle: numpy leaves it open when a truncated zip fails to parse
+        try:
+            npz = np.load(fh, allow_pickle=False)
+        except Exception as err:  # zip errors, truncated files
+            raise ValueError(f"{path}: not a readable window set ({err}).") from err
+        with npz as data:
+            names = [f.name for f in dataclasses.fields(WindowSet)]
+            missing = [n for n in names if n not in data.files]
+            if missing:
+                raise ValueError(f"{path} is not a window set: missing fields {missing}.")
+            ws = WindowSet(**{n: data[n] for n in names})
     if ws.x.ndim != 3 or ws.x.shape[1:] != (WINDOW, CHANNELS_PINN):
         raise ValueError(f"{path}: x must have shape (N, {WINDOW}, {CHANNELS_PINN}), got {ws.x.shape}.")
     return ws

@@ -23,19 +23,19 @@ __all__ = ["Demonstrations", "pushing_demonstrations"]
 
 
 class Demonstrations(eqx.Module):
-    """A padded batch of demonstrations: ``position``, ``velocity``, ``stiffness``, ``force`` each
-    ``(M, T, d)`` (m, m/s, N/m, N), ``mask`` ``(M, T)`` True on real samples, ``dt`` in s (static),
-    ``boundaries`` ``(M, S + 1)`` segment boundaries in samples (the ground truth of the phases), and
-    ``true_stiffness`` ``(M, T, d)``: the demonstrator's stiffness from the activation itself, without the
+    """A padded batch of demonstrations: ``position``, ``velocity`` ``(M, T, d)`` (m, m/s), ``stiffness``
+    ``(M, T, k)`` (N/m), ``force`` ``(M, T, f)`` (N), ``mask`` ``(M, T)`` True on real samples, ``dt`` in s
+    (static), ``boundaries`` ``(M, S + 1)`` segment boundaries in samples (the ground truth of the phases), and
+    ``true_stiffness`` ``(M, T, k)``: the demonstrator's stiffness from the activation itself, without the
     sEMG estimation noise that ``stiffness`` carries."""
 
     position: Float[Array, "M T d"]
     velocity: Float[Array, "M T d"]
-    stiffness: Float[Array, "M T d"]
-    force: Float[Array, "M T d"]
+    stiffness: Float[Array, "M T k"]
+    force: Float[Array, "M T f"]
     mask: Bool[Array, "M T"]
     boundaries: Array
-    true_stiffness: Float[Array, "M T d"]
+    true_stiffness: Float[Array, "M T k"]
     dt: float = eqx.field(static=True)
 
 
