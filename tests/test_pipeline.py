@@ -62,6 +62,19 @@ def test_fit_dmp_csv_roundtrip(tmp_path, capsys):
     assert "reproduction RMSE" in capsys.readouterr().out
 
 
+def test_fit_dmp_csv_with_float32_time_stamps(tmp_path):
+    """30 s at 1 kHz with the time in float32, as `jaxskill simulate` writes it: its steps round by ~0.2 %, which
+    is still a uniform clock (recordings are held to 1 % of a step); a jittered clock is still refused."""
+    t = np.arange(30_000, dtype=np.float32).astype(np.float64) * np.float32(0.001)
+    t = t.astype(np.float32).astype(np.float64)
+    assert np.ptp(np.diff(t)) > 1e-3 * 0.001  # rounded steps
+    _csv(tmp_path / "f32.csv", t, {"x": np.sin(t), "y": np.cos(t)})
+    assert cli.main(["fit-dmp", str(tmp_path / "f32.csv"), "--n-basis", "20"]) == 0
+    jitter = t + np.random.default_rng(0).uniform(-2e-5, 2e-5, t.shape)
+    _csv(tmp_path / "jitter.csv", jitter, {"x": np.sin(t), "y": np.cos(t)})
+    assert cli.main(["fit-dmp", str(tmp_path / "jitter.csv"), "--n-basis", "20"]) == 2
+
+
 def test_fit_dmp_npz_arrays(tmp_path):
     t = np.linspace(0.0, 2.0, 201)
     np.savez(tmp_path / "q.npz", time=t, q=np.column_stack([np.cos(t), np.sin(t)]))

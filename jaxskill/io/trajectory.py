@@ -130,7 +130,8 @@ def _read_arrays(path: Path, channels, dt) -> tuple[np.ndarray, float, list[str]
             raise ValueError(f"{path}: no time column or array; pass the sample period (dt, or --dt on the command "
                              "line).")
         step = np.diff(np.asarray(t, float))
-        if np.any(step <= 0) or np.ptp(step) > 1e-3 * np.mean(step):
+        # uniform to 1 % of a step, as recordings are checked (float32 stamps round steps by ~0.2 %)
+        if np.any(step <= 0) or np.max(np.abs(step / np.mean(step) - 1.0)) > 0.01:
             raise ValueError(f"{path}: time must be strictly increasing and uniformly sampled.")
         dt = float(np.mean(step))
     return y, float(dt), channels
