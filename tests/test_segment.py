@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import float64
+from conftest import float64, raises_naming
 from scipy.special import logsumexp
 from scipy.stats import invwishart, matrix_normal
 
@@ -376,7 +376,7 @@ _NAN, _INF = float("nan"), float("inf")
     ("random_walk", "yes", TypeError, "random_walk"),
 ])
 def test_segment_config_rejects_bad_values(field, value, exc, match):
-    with pytest.raises(exc, match=match):
+    with raises_naming(field, match, exc):
         S.SegmentConfig(**{field: value})
 
 
@@ -392,11 +392,15 @@ def test_segment_config_is_frozen_normalized_and_hashable():
         cfg.n_chains = 5
     with pytest.raises(ValueError, match="n_chains"):  # replace validates too
         dataclasses.replace(cfg, n_chains=0)
-    # numbers are stored as int / float, so equal settings compare and hash equal
-    same = S.SegmentConfig(n_chains=4.0, alpha=1, kappa=np.float32(50.0), tempering=None, chain_batch=None)
-    assert same == cfg and hash(same) == hash(cfg) and type(same.n_chains) is int and type(same.kappa) is float
+    # numbers are stored as int / float, so equal settings compare and hash equal (integral floats and numpy
+    # scalars are normalized by the field checks; the tests' type checker refuses them at the constructor)
+    same = S.SegmentConfig(n_chains=4, alpha=1, kappa=50, tempering=None, chain_batch=None)
+    assert same == cfg and hash(same) == hash(cfg) and type(same.kappa) is float and type(same.alpha) is float
+    from jaxskill.segment.config import _as_float, _as_int
+    assert type(_as_int("n_chains", 4.0)) is int and type(_as_int("n_chains", np.int64(4))) is int
+    assert type(_as_float("kappa", np.float32(50.0), positive=False)) is float
     assert dataclasses.replace(cfg, alpha=2.0) != cfg
-    with pytest.raises(TypeError, match="config must be a SegmentConfig"):
+    with raises_naming("config", "config must be a SegmentConfig", TypeError):
         S.segment(jax.random.PRNGKey(0), [np.zeros((50, 2))], {"n_chains": 4}, fs=20.0)
     with pytest.raises(ValueError, match=r"nu0 must exceed D - 1 = 2, got 1.5"):
         S.segment(jax.random.PRNGKey(0), [np.random.default_rng(0).normal(size=(50, 3))], S.SegmentConfig(nu0=1.5),
@@ -406,7 +410,7 @@ def test_segment_config_is_frozen_normalized_and_hashable():
 def _reuse_case():
     demos, _ = _switching_var(seqs=((0, 1), (1, 2)), dur=(12, 15))
     a = S.SegmentConfig(n_features=3, n_chains=2, n_sweeps=2, init_features=2, min_duration=0.5, smooth=None)
-    b = S.SegmentConfig(n_features=3.0, n_chains=2, n_sweeps=2, init_features=2, min_duration=0.5, smooth=None)
+    b = S.SegmentConfig(n_features=3, n_chains=2, n_sweeps=2, init_features=2, min_duration=0.5, smooth=None, alpha=1)
     assert a == b and hash(a) == hash(b) and a is not b
     return demos, a, b
 

@@ -1,7 +1,7 @@
 import jax
 import numpy as np
 import pytest
-from conftest import float64
+from conftest import float64, raises_naming
 
 from jaxskill.synth import water
 
@@ -196,7 +196,7 @@ def test_bad_input_names_the_argument(kwargs, exc, name):
     args = dict(n_demos=1)
     args.update(kwargs)
     n = args.pop("n_demos")
-    with pytest.raises(exc, match=name):
+    with raises_naming(name, name, exc):
         water.water_lifting_demonstrations(jax.random.key(0), n, **args)
 
 

@@ -195,7 +195,7 @@ class CausalConv(eqx.Module):
     def __call__(self, x: Float[Array, "C T"]) -> Float[Array, "C T"]:
         return self.batched(x.T[None])[0].T
 
-    def batched(self, x: Float[Array, "B T C"], *, add_bias: bool = True) -> Float[Array, "B T C"]:
+    def batched(self, x: Float[Array, "B T C_in"], *, add_bias: bool = True) -> Float[Array, "B T C_out"]:
         bias = self.conv.bias if add_bias else None
         return _causal_conv(x, self.conv.weight, bias, self.conv.dilation[0], self.pad)
 
