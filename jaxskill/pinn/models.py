@@ -192,7 +192,7 @@ class CausalConv(eqx.Module):
         self.pad = (kernel - 1) * dilation
         self.conv = eqx.nn.Conv1d(c_in, c_out, kernel, dilation=dilation, padding=((self.pad, 0),), key=key)
 
-    def __call__(self, x: Float[Array, "C T"]) -> Float[Array, "C T"]:
+    def __call__(self, x: Float[Array, "C_in T"]) -> Float[Array, "C_out T"]:
         return self.batched(x.T[None])[0].T
 
     def batched(self, x: Float[Array, "B T C_in"], *, add_bias: bool = True) -> Float[Array, "B T C_out"]:
