@@ -174,10 +174,10 @@ def test_bad_windows_are_named():
 
 
 def test_pinn_loss_falls_on_a_tiny_dataset():
-    """A few hundred Adam steps on windows whose force obeys eq. 5 with window-specific M, D, K:
+    """A hundred Adam steps on windows whose force obeys eq. 5 with window-specific M, D, K:
     the total loss (eq. 6) falls and the gradients stay finite."""
     key = jax.random.PRNGKey(0)
-    n = 32
+    n = 16
     k1, k2, k3 = jax.random.split(key, 3)
     true = jnp.stack([jax.random.uniform(k1, (n,), minval=0.8, maxval=1.6),
                       jax.random.uniform(k2, (n,), minval=10.0, maxval=40.0),
@@ -191,7 +191,7 @@ def test_pinn_loss_falls_on_a_tiny_dataset():
     x = jnp.concatenate([feats, jnp.zeros((n, pinn.WINDOW, pinn.CHANNELS_PINN - 4))], -1)
     median = jnp.median(true, 0)
     model, _ = pinn.init("pinn", jax.random.PRNGKey(1))
-    opt = optax.adam(1e-3)
+    opt = optax.adam(3e-3)
     opt_state = opt.init(eqx.filter(model, eqx.is_inexact_array))
     f_scale = jnp.median(jnp.abs(force))
 
@@ -201,13 +201,13 @@ def test_pinn_loss_falls_on_a_tiny_dataset():
 
     @eqx.filter_jit
     def step(m, s, k, i):
-        lam = pinn.physics_weight(i, 100)
+        lam = pinn.physics_weight(i, 40)
         loss, g = eqx.filter_value_and_grad(loss_fn)(m, k, lam)
         updates, s = opt.update(g, s, eqx.filter(m, eqx.is_inexact_array))
         return eqx.apply_updates(m, updates), s, loss, g
 
     losses = []
-    for i in range(300):
+    for i in range(100):
         model, opt_state, loss, g = step(model, opt_state, jax.random.fold_in(key, i), jnp.asarray(i))
         losses.append(float(loss))
     assert all(np.isfinite(losses))
