@@ -12,9 +12,26 @@ import numpy as np
 from .._checks import as_float_array, check_finite, is_concrete
 
 
-def _as_series(name: str, x) -> jax.Array:
-    """One ``(T, D)`` float array (``(T,)`` is one channel)."""
-    x = as_float_array(name, x, min_ndim=1)
+def _as_float(name: str, x, min_ndim: int):
+    """A float array of ``x`` as :func:`jaxskill._checks.as_float_array` makes it (same dtypes, same errors),
+    but numpy where ``x`` is concrete, so that checking and reshaping it compiles nothing."""
+    if not is_concrete(x):
+        return as_float_array(name, x, min_ndim=min_ndim)
+    if x is None:
+        raise TypeError(f"{name} must be an array, got None.")
+    arr = np.asarray(x)
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise TypeError(f"{name} must be a real numeric array, got dtype {arr.dtype}.")
+    dtype = arr.dtype if np.issubdtype(arr.dtype, np.floating) else jnp.result_type(float)
+    arr = arr.astype(jax.dtypes.canonicalize_dtype(dtype), copy=False)
+    if arr.ndim < min_ndim:
+        raise ValueError(f"{name} must have at least {min_ndim} dimension(s), got shape {arr.shape}.")
+    return arr
+
+
+def _as_series(name: str, x):
+    """One ``(T, D)`` float array (``(T,)`` is one channel); numpy unless ``x`` is traced."""
+    x = _as_float(name, x, 1)
     if x.ndim == 1:
         x = x[:, None]
     if x.ndim != 2:
@@ -24,9 +41,9 @@ def _as_series(name: str, x) -> jax.Array:
     return x
 
 
-def _as_sequences(name: str, x) -> jax.Array:
-    """A ``(..., T, D)`` float array (``(T,)`` is one channel)."""
-    x = as_float_array(name, x, min_ndim=1)
+def _as_sequences(name: str, x):
+    """A ``(..., T, D)`` float array (``(T,)`` is one channel); numpy unless ``x`` is traced."""
+    x = _as_float(name, x, 1)
     if x.ndim == 1:
         x = x[:, None]
     if x.shape[-2] == 0 or x.shape[-1] == 0:
@@ -34,28 +51,66 @@ def _as_sequences(name: str, x) -> jax.Array:
     return x
 
 
-def _as_lengths(name: str, value, n: int, batch: tuple) -> jax.Array:
-    """Valid lengths as int32 ``(B,)`` over the flattened batch; ``None`` means all ``n`` samples."""
+def _finite_on_host(name: str, x: np.ndarray, where: np.ndarray | None = None) -> None:
+    """:func:`jaxskill._checks.check_finite` for numpy values (the same ValueError)."""
+    bad = ~np.isfinite(x) if where is None else ~np.isfinite(x) & where
+    if bool(np.any(bad)):
+        raise ValueError(f"{name} contains {int(np.sum(bad))} non-finite value(s) (NaN or inf); clean or mask them.")
+
+
+def _as_lengths(name: str, value, n: int, batch: tuple):
+    """Valid lengths as int32 ``(B,)`` over the flattened batch (numpy, or jnp where traced); ``None`` means
+    all ``n`` samples."""
     if value is None:
-        return jnp.full((math.prod(batch),), n, jnp.int32)
-    arr = jnp.asarray(value)
-    if not jnp.issubdtype(arr.dtype, jnp.integer):
+        return np.full((math.prod(batch),), n, np.int32)
+    if not is_concrete(value):
+        arr = jnp.asarray(value)
+        if not jnp.issubdtype(arr.dtype, jnp.integer):
+            raise TypeError(f"{name} must be an integer (array), got dtype {arr.dtype}.")
+        return jnp.broadcast_to(arr, batch).reshape(-1).astype(jnp.int32)
+    arr = np.asarray(value)
+    if not np.issubdtype(arr.dtype, np.integer):
         raise TypeError(f"{name} must be an integer (array), got dtype {arr.dtype}.")
-    if is_concrete(arr) and arr.size and not (1 <= int(jnp.min(arr)) and int(jnp.max(arr)) <= n):
-        raise ValueError(f"{name} must lie in [1, {n}] (the padded length), got {np.asarray(arr)}.")
-    return jnp.broadcast_to(arr, batch).reshape(-1).astype(jnp.int32)
+    if arr.size and not (1 <= int(np.min(arr)) and int(np.max(arr)) <= n):
+        raise ValueError(f"{name} must lie in [1, {n}] (the padded length), got {arr}.")
+    return np.broadcast_to(arr, batch).reshape(-1).astype(np.int32)
 
 
-def _mask_rows(name: str, x: jax.Array, n_valid: jax.Array) -> jax.Array:
-    """For ``x`` ``(B, T, D)``: check the valid rows are finite and zero the padding (so that NaN
-    padding cannot reach a gradient)."""
+def _check_rows(name: str, x, n_valid, batch: tuple):
+    """Check that the valid rows of ``x`` (``(..., T, D)``, broadcast to ``batch``; ``n_valid`` ``(B,)`` over
+    the flattened batch) are finite: on the host when both are concrete (nothing compiled; ``x`` is
+    returned as is), else by ``eqx.error_if`` in the caller's trace (``x`` comes back broadcast to
+    ``batch + (T, D)``, carrying the check)."""
+    shape = batch + tuple(x.shape[-2:])
+    if is_concrete(x) and is_concrete(n_valid):
+        xn = np.asarray(x)
+        if not np.all(np.isfinite(xn)):  # only then the rows: non-finite padding is allowed
+            flat = np.broadcast_to(xn, shape).reshape((-1,) + shape[-2:])
+            _finite_on_host(name, flat, (np.arange(shape[-2])[None, :] < np.asarray(n_valid)[:, None])[..., None])
+        return x
+    flat = jnp.broadcast_to(x, shape).reshape((-1,) + shape[-2:])
+    valid = (jnp.arange(shape[-2], dtype=jnp.int32)[None, :] < n_valid[:, None])[..., None]
+    return check_finite(name, flat, valid).reshape(shape)
+
+
+def _flat_masked(x: jax.Array, n_valid: jax.Array, batch: tuple, dtype) -> jax.Array:
+    """Inside a kernel: ``x`` broadcast to ``batch``, flattened to ``(B, T, D)`` in ``dtype``, its padding
+    rows zeroed (so that NaN padding cannot reach a gradient)."""
+    x = jnp.broadcast_to(x.astype(dtype), batch + x.shape[-2:]).reshape((-1,) + x.shape[-2:])
     valid = (jnp.arange(x.shape[1], dtype=jnp.int32)[None, :] < n_valid[:, None])[..., None]
-    x = check_finite(name, x, valid)
     return jnp.where(valid, x, jnp.zeros((), x.dtype))
 
 
+def _flat_pair(x, y, x_len, y_len, batch: tuple):
+    """Inside a kernel: the pair of :func:`_pair` as ``(B, n, D)``, ``(B, m, D)`` in their common dtype."""
+    dtype = jnp.promote_types(x.dtype, y.dtype)
+    return _flat_masked(x, x_len, batch, dtype), _flat_masked(y, y_len, batch, dtype)
+
+
 def _pair(x, y, x_len, y_len):
-    """Validated ``x`` ``(B, n, D)``, ``y`` ``(B, m, D)``, lengths ``(B,)`` and the batch shape."""
+    """Checked ``x`` ``(..., n, D)``, ``y`` ``(..., m, D)``, lengths ``(B,)`` over the flattened batch and the
+    batch shape, all on the host (no jnp work on concrete input); the kernels broadcast, flatten and mask
+    the pair (:func:`_flat_pair`) inside their one jitted program."""
     x, y = _as_sequences("x", x), _as_sequences("y", y)
     if x.shape[-1] != y.shape[-1]:
         raise ValueError(f"x and y must have the same number of channels, got x {x.shape} and y {y.shape}.")
@@ -65,57 +120,74 @@ def _pair(x, y, x_len, y_len):
     except ValueError as err:
         raise ValueError(f"the batch shapes of x {x.shape[:-2]}, y {y.shape[:-2]} and of x_len / y_len "
                          f"{shapes[2:]} do not broadcast.") from err
-    dtype = jnp.promote_types(x.dtype, y.dtype)
-    x = jnp.broadcast_to(x.astype(dtype), batch + x.shape[-2:]).reshape((-1,) + x.shape[-2:])
-    y = jnp.broadcast_to(y.astype(dtype), batch + y.shape[-2:]).reshape((-1,) + y.shape[-2:])
-    x_len, y_len = _as_lengths("x_len", x_len, x.shape[1], batch), _as_lengths("y_len", y_len, y.shape[1], batch)
-    return _mask_rows("x", x, x_len), _mask_rows("y", y, y_len), x_len, y_len, batch
+    x_len, y_len = _as_lengths("x_len", x_len, x.shape[-2], batch), _as_lengths("y_len", y_len, y.shape[-2], batch)
+    return _check_rows("x", x, x_len, batch), _check_rows("y", y, y_len, batch), x_len, y_len, batch
 
 
 def _stack(name: str, sequences, lengths, min_length: int):
-    """Padded ``(m, N, D)`` array (zeros beyond each length) and int32 lengths ``(m,)``."""
+    """Padded ``(m, N, D)`` array (zeros beyond each length) and int32 lengths ``(m,)``: numpy when the input
+    is concrete (checked and padded on the host), jnp (traced, with ``eqx.error_if`` checks) otherwise."""
     if isinstance(sequences, (list, tuple)):
         if lengths is not None:
             raise ValueError(f"lengths is only for a padded array; {name} is a list, whose items give the "
                              "lengths.")
         if len(sequences) == 0:
             raise ValueError(f"{name} is empty.")
-        items = [_as_series(f"{name}[{k}]", s) for k, s in enumerate(sequences)]
-        d = items[0].shape[1]
-        for k, s in enumerate(items):
-            if s.shape[1] != d:
-                raise ValueError(f"{name}[{k}] has {s.shape[1]} channel(s), but {name}[0] has {d}.")
-            check_finite(f"{name}[{k}]", s)
-        dtype = functools.reduce(jnp.promote_types, [s.dtype for s in items])
-        n_max = max(s.shape[0] for s in items)
-        padded = jnp.stack([jnp.pad(s.astype(dtype), ((0, n_max - s.shape[0]), (0, 0))) for s in items])
-        lens = jnp.asarray([s.shape[0] for s in items], jnp.int32)
+        padded, lens = _stack_list(name, [_as_series(f"{name}[{k}]", s) for k, s in enumerate(sequences)])
     else:
-        padded = as_float_array(name, sequences, min_ndim=2)
-        if padded.ndim == 2:
-            padded = padded[..., None]
-        if padded.ndim != 3 or 0 in padded.shape:
-            raise ValueError(f"{name} must be a list of (T_i, D) arrays or a padded (m, T, D) array, got "
-                             f"shape {padded.shape}.")
-        m, n_max = padded.shape[:2]
-        if lengths is None:
-            lens = jnp.full((m,), n_max, jnp.int32)
-        else:
-            lens = jnp.asarray(lengths)
-            if not jnp.issubdtype(lens.dtype, jnp.integer):
-                raise TypeError(f"lengths must be integers, got dtype {lens.dtype}.")
-            if lens.shape != (m,):
-                raise ValueError(f"lengths must have shape ({m},) (one per sequence), got {lens.shape}.")
-            lens = lens.astype(jnp.int32)
-            if is_concrete(lens) and (np.any(np.asarray(lens) > n_max) or np.any(np.asarray(lens) < 1)):
-                raise ValueError(f"lengths must lie in [1, {n_max}] (the padded length), got {np.asarray(lens)}.")
-        valid = jnp.arange(n_max, dtype=jnp.int32)[None, :, None] < lens[:, None, None]
-        padded = jnp.where(valid, check_finite(name, padded, valid), jnp.zeros((), padded.dtype))
+        padded, lens = _stack_padded(name, _as_float(name, sequences, 2), lengths)
     if is_concrete(lens) and int(np.min(np.asarray(lens))) < min_length:
         k = int(np.argmin(np.asarray(lens)))
         raise ValueError(f"{name}[{k}] has {int(np.asarray(lens)[k])} samples; at least {min_length} are "
                          "needed.")
     return padded, lens
+
+
+def _stack_list(name: str, items: list):
+    d = items[0].shape[1]
+    for k, s in enumerate(items):
+        if s.shape[1] != d:
+            raise ValueError(f"{name}[{k}] has {s.shape[1]} channel(s), but {name}[0] has {d}.")
+    for k, s in enumerate(items):
+        if is_concrete(s):
+            _finite_on_host(f"{name}[{k}]", s)
+        else:
+            items[k] = check_finite(f"{name}[{k}]", s)
+    dtype = functools.reduce(jnp.promote_types, [s.dtype for s in items])
+    n_max = max(s.shape[0] for s in items)
+    lens = np.asarray([s.shape[0] for s in items], np.int32)
+    if all(is_concrete(s) for s in items):
+        padded = np.zeros((len(items), n_max, d), dtype)
+        for k, s in enumerate(items):
+            padded[k, : s.shape[0]] = s
+        return padded, lens
+    return jnp.stack([jnp.pad(s.astype(dtype), ((0, n_max - s.shape[0]), (0, 0))) for s in items]), lens
+
+
+def _stack_padded(name: str, padded, lengths):
+    if padded.ndim == 2:
+        padded = padded[..., None]
+    if padded.ndim != 3 or 0 in padded.shape:
+        raise ValueError(f"{name} must be a list of (T_i, D) arrays or a padded (m, T, D) array, got "
+                         f"shape {padded.shape}.")
+    m, n_max = padded.shape[:2]
+    if lengths is None:
+        lens = np.full((m,), n_max, np.int32)
+    else:
+        lens = np.asarray(lengths) if is_concrete(lengths) else jnp.asarray(lengths)
+        if not jnp.issubdtype(lens.dtype, jnp.integer):
+            raise TypeError(f"lengths must be integers, got dtype {lens.dtype}.")
+        if lens.shape != (m,):
+            raise ValueError(f"lengths must have shape ({m},) (one per sequence), got {lens.shape}.")
+        lens = lens.astype(np.int32)
+        if is_concrete(lens) and (np.any(lens > n_max) or np.any(lens < 1)):
+            raise ValueError(f"lengths must lie in [1, {n_max}] (the padded length), got {lens}.")
+    if is_concrete(padded) and is_concrete(lens):
+        valid = np.arange(n_max)[None, :, None] < lens[:, None, None]
+        _finite_on_host(name, padded, valid)
+        return np.where(valid, padded, np.zeros((), padded.dtype)), lens
+    valid = jnp.arange(n_max, dtype=jnp.int32)[None, :, None] < lens[:, None, None]
+    return jnp.where(valid, check_finite(name, jnp.asarray(padded), valid), jnp.zeros((), padded.dtype)), lens
 
 
 def _check_count(name: str, value, low: int = 1) -> int:

@@ -14,7 +14,7 @@ from jax import lax
 from jaxtyping import Array, Float
 
 from .._checks import check_finite, is_concrete
-from ._inputs import _as_series, _check_count, _stack
+from ._inputs import _as_series, _check_count, _finite_on_host, _stack
 from .dtw import _dtw_kernel, _dtw_path_kernel, dtw
 
 
@@ -75,8 +75,8 @@ def dba(sequences, lengths=None, *, init=None, n_iter: int = 10) -> DBAResult:
             raise ValueError("init must be an array when lengths are traced (the barycenter length must be "
                              "known at trace time).")
         if init is None:
-            pair = dtw(seqs[:, None], seqs[None, :], x_len=lens[:, None], y_len=lens[None, :])
-            init = int(jnp.argmin(jnp.sum(pair**2, axis=1)))
+            pair = np.asarray(dtw(seqs[:, None], seqs[None, :], x_len=lens[:, None], y_len=lens[None, :]))
+            init = int(np.argmin(np.sum(pair**2, axis=1)))
         if not 0 <= init < seqs.shape[0]:
             raise ValueError(f"init index must lie in [0, {seqs.shape[0]}), got {init}.")
         bary = seqs[init, : int(lens[init])]
@@ -84,6 +84,9 @@ def dba(sequences, lengths=None, *, init=None, n_iter: int = 10) -> DBAResult:
         bary = _as_series("init", init).astype(seqs.dtype)
         if bary.shape[1] != seqs.shape[2]:
             raise ValueError(f"init has {bary.shape[1]} channel(s), but the sequences have {seqs.shape[2]}.")
-        bary = check_finite("init", bary)
+        if is_concrete(bary):
+            _finite_on_host("init", bary)
+        else:
+            bary = check_finite("init", bary)
     bary, cost = _dba_core(bary, seqs, lens, n_iter)
     return DBAResult(bary, cost)

@@ -22,7 +22,7 @@ from jax import lax
 from jaxtyping import Array, Float, Int
 
 from .._checks import check_choice
-from ._inputs import _pair
+from ._inputs import _flat_pair, _pair
 from ._recursion import _scan_diagonals
 
 METRICS = ("sqeuclidean", "euclidean")
@@ -72,13 +72,17 @@ def dtw(x, y, *, x_len=None, y_len=None, metric: str = "sqeuclidean") -> jax.Arr
     check_choice("metric", metric, set(METRICS))
     full = x_len is None and y_len is None
     x, y, x_len, y_len, batch = _pair(x, y, x_len, y_len)
-    return _dtw_kernel(x, y, x_len, y_len, metric=metric, full=full).reshape(batch)
+    return _dtw_kernel(x, y, x_len, y_len, metric=metric, full=full, batch=batch)
 
 
-@functools.partial(jax.jit, static_argnames=("metric", "full"))
-def _dtw_kernel(x, y, x_len, y_len, *, metric, full):
+@functools.partial(jax.jit, static_argnames=("metric", "full", "batch"))
+def _dtw_kernel(x, y, x_len, y_len, *, metric, full, batch=None):
+    """Distances ``(B,)`` of flat, masked pairs; with ``batch``, the pair as :func:`_pair` leaves it
+    (broadcast, flattened and masked here, one program) and distances of shape ``batch``."""
+    if batch is not None:
+        x, y = _flat_pair(x, y, x_len, y_len, batch)
     total, _ = _scan_diagonals(x, y, x_len, y_len, metric, _hard_min, full, False)
-    return _distance(total, metric)
+    return _distance(total, metric) if batch is None else _distance(total, metric).reshape(batch)
 
 
 def dtw_path(x, y, *, x_len=None, y_len=None, metric: str = "sqeuclidean") -> DTWPath:
@@ -92,13 +96,16 @@ def dtw_path(x, y, *, x_len=None, y_len=None, metric: str = "sqeuclidean") -> DT
     """
     check_choice("metric", metric, set(METRICS))
     x, y, x_len, y_len, batch = _pair(x, y, x_len, y_len)
-    res = _dtw_path_kernel(x, y, x_len, y_len, metric=metric)
-    return DTWPath(res.path.reshape(batch + res.path.shape[1:]), res.length.reshape(batch),
-                   res.distance.reshape(batch))
+    return _dtw_path_kernel(x, y, x_len, y_len, metric=metric, batch=batch)
 
 
-@functools.partial(jax.jit, static_argnames=("metric",))
-def _dtw_path_kernel(x, y, x_len, y_len, *, metric):
+@functools.partial(jax.jit, static_argnames=("metric", "batch"))
+def _dtw_path_kernel(x, y, x_len, y_len, *, metric, batch=None):
+    """:class:`DTWPath` of flat, masked pairs (leading axis ``B``); with ``batch``, as :func:`_dtw_kernel`."""
+    if batch is not None:
+        res = _dtw_path_kernel(*_flat_pair(x, y, x_len, y_len, batch), x_len, y_len, metric=metric)
+        return DTWPath(res.path.reshape(batch + res.path.shape[1:]), res.length.reshape(batch),
+                       res.distance.reshape(batch))
     total, directions = _scan_diagonals(x, y, x_len, y_len, metric, _hard_min, False, True)
     assert directions is not None  # keep=True: the directions of every step, stacked
     n_steps = directions.shape[0]

@@ -20,7 +20,7 @@ from jax import lax
 from jaxtyping import Array, Float
 
 from .._checks import check_choice, check_positive, is_concrete
-from ._inputs import _as_lengths, _as_series, _check_count, _mask_rows, _stack
+from ._inputs import _as_lengths, _as_series, _check_count, _check_rows, _flat_masked, _stack
 
 PROJECTIONS = ("pca", "mcca")
 
@@ -55,11 +55,17 @@ def apply_warp(x, warp, *, x_len=None) -> jax.Array:
     :func:`gtw` on some channels over to others (e.g. force profiles recorded with the motion).
     """
     x = _as_series("x", x)
-    warp = jnp.asarray(warp, x.dtype)
-    if warp.ndim != 1:
-        raise ValueError(f"warp must have shape (L,), got {warp.shape}.")
+    if jnp.ndim(warp) != 1:
+        raise ValueError(f"warp must have shape (L,), got {jnp.shape(warp)}.")
     x_len = _as_lengths("x_len", x_len, x.shape[0], ())
-    return _interp(_mask_rows("x", x[None], x_len)[0], warp, x_len[0])
+    return _apply_warp_kernel(_check_rows("x", x, x_len, ()), warp, x_len)
+
+
+@jax.jit
+def _apply_warp_kernel(x, warp, x_len):
+    """:func:`apply_warp` after its checks, one program: the padding zeroed, then :func:`_interp`."""
+    x = _flat_masked(x[None], x_len, (1,), x.dtype)[0]
+    return _interp(x, jnp.asarray(warp).astype(x.dtype), x_len[0])
 
 
 def _interp(x, w, n):

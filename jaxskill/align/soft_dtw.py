@@ -5,13 +5,15 @@ the scan."""
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
 from .._checks import check_positive, is_concrete
-from ._inputs import _pair
+from ._inputs import _flat_pair, _pair
 from ._recursion import _scan_diagonals
 
 
@@ -37,26 +39,44 @@ def soft_dtw(x, y, gamma=1.0, *, x_len=None, y_len=None) -> jax.Array:
     Returns:
         The value, of the batch shape.
     """
+    x, y, x_len, y_len, batch, gamma = _checked(x, y, gamma, x_len, y_len)
+    return _soft_dtw_kernel(x, y, x_len, y_len, gamma, batch)
+
+
+def _checked(x, y, gamma, x_len, y_len):
+    """The pair as :func:`_pair` leaves it, and ``gamma`` checked (a positive scalar)."""
     if is_concrete(gamma) and np.ndim(gamma) == 0:
         check_positive("gamma", float(gamma))
     x, y, x_len, y_len, batch = _pair(x, y, x_len, y_len)
-    gamma = jnp.asarray(gamma, x.dtype)
-    if gamma.ndim != 0:
-        raise ValueError(f"gamma must be a scalar, got shape {gamma.shape}.")
-    return _soft_dtw_kernel(x, y, x_len, y_len, gamma).reshape(batch)
+    if jnp.ndim(gamma) != 0:
+        raise ValueError(f"gamma must be a scalar, got shape {jnp.shape(gamma)}.")
+    return x, y, x_len, y_len, batch, gamma
 
 
-@jax.jit
-def _soft_dtw_kernel(x, y, x_len, y_len, gamma):
+def _value(x, y, x_len, y_len, gamma):
     combine = lambda diag, up, left, valid: (_softmin3(diag, up, left, gamma, valid), None)  # noqa: E731
     value, _ = _scan_diagonals(x, y, x_len, y_len, "sqeuclidean", combine, False, False)
     return value
 
 
+@functools.partial(jax.jit, static_argnums=(5,))
+def _soft_dtw_kernel(x, y, x_len, y_len, gamma, batch):
+    """One program: the pair broadcast, flattened and masked (:func:`_flat_pair`), then the recursion."""
+    x, y = _flat_pair(x, y, x_len, y_len, batch)
+    return _value(x, y, x_len, y_len, jnp.asarray(gamma).astype(x.dtype)).reshape(batch)
+
+
 def soft_dtw_divergence(x, y, gamma=1.0, *, x_len=None, y_len=None) -> jax.Array:
     """``sdtw(x, y) - (sdtw(x, x) + sdtw(y, y)) / 2`` (Blondel et al., AISTATS 2021): zero for ``x = y``,
     nonnegative for the squared Euclidean cost."""
-    xy = soft_dtw(x, y, gamma, x_len=x_len, y_len=y_len)
-    xx = soft_dtw(x, x, gamma, x_len=x_len, y_len=x_len)
-    yy = soft_dtw(y, y, gamma, x_len=y_len, y_len=y_len)
-    return xy - 0.5 * (xx + yy)
+    x, y, x_len, y_len, batch, gamma = _checked(x, y, gamma, x_len, y_len)
+    return _divergence_kernel(x, y, x_len, y_len, gamma, batch)
+
+
+@functools.partial(jax.jit, static_argnums=(5,))
+def _divergence_kernel(x, y, x_len, y_len, gamma, batch):
+    """The three soft-DTW values in one program (the self-alignments over the broadcast batch)."""
+    x, y = _flat_pair(x, y, x_len, y_len, batch)
+    gamma = jnp.asarray(gamma).astype(x.dtype)
+    xy, xx, yy = _value(x, y, x_len, y_len, gamma), _value(x, x, x_len, x_len, gamma), _value(y, y, y_len, y_len, gamma)
+    return (xy - 0.5 * (xx + yy)).reshape(batch)

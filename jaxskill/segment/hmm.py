@@ -3,9 +3,14 @@ decoding, exactly, with an optional minimum segment duration.
 
 Every kernel takes a ``mask`` of real steps (a prefix): steps after a sequence's end (padding) leave the
 forward variables unchanged and repeat the last real state, so padded sequences batch under ``vmap``.
+
+The public kernels are jitted (one program per input shapes rather than one per operation); under a
+caller's ``jit`` / ``vmap`` / ``grad`` they trace inline.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -14,6 +19,7 @@ import numpy as np
 from .stream import _Stream
 
 
+@jax.jit
 def forward_filter(log_pi0, trans, log_b, mask=None):
     """Forward algorithm in log space for one sequence.
 
@@ -61,6 +67,7 @@ def _backward_sample(rs: _Stream, log_alpha, trans, mask):
     return jnp.concatenate([zs, z_last[None]]).astype(jnp.int32)
 
 
+@jax.jit
 def backward_sample(key, log_alpha, trans, mask=None):
     """Sample ``z (T,)`` from ``p(z_1..T | y)`` given the forward variables of :func:`forward_filter`
     (``z_T ~ alpha_T``, then ``z_t ~ alpha_t(j) pi_{j, z_t+1}`` by the Gumbel-max trick); steps after the
@@ -71,6 +78,7 @@ def backward_sample(key, log_alpha, trans, mask=None):
     return _backward_sample(_Stream.from_key(key, t * k, 0, log_alpha.dtype), log_alpha, trans, mask)
 
 
+@jax.jit
 def ffbs(key, log_pi0, trans, log_b, mask=None):
     """Forward filtering, backward sampling: ``(z (T,), log p(y))``. Arguments as :func:`forward_filter`."""
     if mask is None:
@@ -103,11 +111,16 @@ def viterbi(log_pi0, trans, log_b, mask=None, *, min_duration: int = 1):
 
     ``min_duration`` > 1 decodes under the constraint that every segment lasts at least that many steps
     (the last one may be cut by the end of the data), exactly, on the chain-expanded state space."""
-    if mask is None:
-        mask = jnp.ones(log_b.shape[0], bool)
     if not isinstance(min_duration, (int, np.integer)) or min_duration < 1:
         raise ValueError(f"min_duration must be a positive integer number of steps, got {min_duration!r}.")
-    d = int(min_duration)
+    return _viterbi(log_pi0, trans, log_b, mask, int(min_duration))
+
+
+@functools.partial(jax.jit, static_argnums=(4,))
+def _viterbi(log_pi0, trans, log_b, mask, d: int):
+    """:func:`viterbi` after its checks, one program per shapes and ``d``."""
+    if mask is None:
+        mask = jnp.ones(log_b.shape[0], bool)
     if d > 1:
         log_pi0, log_trans, log_b = _expand_min_duration(log_pi0, trans, log_b, d)
     else:

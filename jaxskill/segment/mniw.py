@@ -11,6 +11,9 @@ strength depends on the data's scale).
 
 The sampler's regressors are taken in a difference basis (:func:`_difference_basis`) that keeps VAR(2+)
 accurate in float32; :func:`_prior_in_basis` maps the prior to it.
+
+The public kernels are jitted (one program per input shapes; eagerly, op by op, each call compiled dozens of
+small ones); under a caller's ``jit`` / ``vmap`` / ``grad`` they trace inline as before.
 """
 
 from __future__ import annotations
@@ -92,11 +95,19 @@ def _difference_basis(d: int, r: int, bias: bool) -> np.ndarray:
 
 
 def _prior_in_basis(prior: MNIW, basis) -> MNIW:
-    """The MNIW prior of ``A`` as the prior of ``A' = A T^-1``, the dynamics on the regressors ``T x``."""
-    t, t_inv = (jnp.asarray(b, prior.K.dtype) for b in (basis, np.linalg.inv(basis)))  # both exact (entries 0, +-1)
+    """The MNIW prior of ``A`` as the prior of ``A' = A T^-1``, the dynamics on the regressors ``T x``;
+    ``basis`` ``T`` a concrete (numpy) ``(m, m)`` array, inverted on the host."""
+    basis = np.asarray(basis, np.float64)
+    return _map_prior(prior, basis, np.linalg.inv(basis))  # both exact (entries 0, +-1)
+
+
+@jax.jit
+def _map_prior(prior: MNIW, t, t_inv) -> MNIW:
+    t, t_inv = t.astype(prior.K.dtype), t_inv.astype(prior.K.dtype)
     return MNIW(prior.M @ t_inv, t @ prior.K @ t.T, prior.nu, prior.S)
 
 
+@jax.jit
 def mniw_posterior(prior: MNIW, x, y, weights) -> MNIW:
     """Conjugate MNIW posterior of a VAR ``y_t = A x_t + e_t`` from weighted samples.
 
@@ -173,12 +184,14 @@ def _mniw_draw(rs: _Stream, p: MNIW):
     return p.M + f @ rs.normal((d, m)) @ g.T, sigma
 
 
+@jax.jit
 def mniw_sample(key, p: MNIW):
     """Draw ``(A (D, m), Sigma (D, D))`` from ``p`` (Bartlett decomposition, see ``_mniw_draw``)."""
     n_u, n_n = _budget(_mniw_draw, p, dtype=p.M.dtype)
     return _mniw_draw(_Stream.from_key(key, n_u, n_n, p.M.dtype), p)
 
 
+@jax.jit
 def mniw_logpdf(p: MNIW, a, sigma):
     """``log MN(A; M, Sigma, K^-1) + log IW(Sigma; nu, S)``."""
     d, m = p.M.shape
@@ -194,6 +207,7 @@ def mniw_logpdf(p: MNIW, a, sigma):
     return log_mn + log_iw
 
 
+@jax.jit
 def mniw_log_marginal(prior: MNIW, post: MNIW):
     """``log p(Y | X)`` of the data that turned ``prior`` into ``post`` (A and Sigma integrated out)."""
     d = prior.M.shape[0]

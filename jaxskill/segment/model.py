@@ -21,14 +21,21 @@ Model, with a library of ``L`` features shared by the ``N`` demonstrations:
 The collapsed score ``log p(y, z, F)`` (:func:`_score`; dynamics, transitions and ``omega`` integrated
 out) is Fox's and the adaptive-skills paper's "log likelihood of the feature settings": it selects the
 best sample and drives the split-merge move.
+
+The entry points the sampler's setup and the tests call directly (:func:`_prepare`'s array work,
+:func:`_posteriors`, :func:`_score`, :func:`_emissions`, :func:`_marginal`, :func:`_neighbours`) are jitted,
+so each compiles one program per shapes instead of one per operation; inside the sampler's own ``jit``
+they trace inline.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.scipy.linalg import solve_triangular
 from jax.scipy.special import betaln, gammaln
 
@@ -92,6 +99,7 @@ def _hmm_params(eta, f):
     return log_pi0, trans
 
 
+@jax.jit
 def _marginal(eta, f, log_b, valid):
     """``log p(y_i | f, theta, eta)`` by the forward algorithm; ``-inf`` when ``f`` is empty."""
     ok = jnp.any(f)
@@ -99,6 +107,7 @@ def _marginal(eta, f, log_b, valid):
     return jnp.where(ok, forward_filter(log_pi0, trans, log_b, valid)[1], -jnp.inf)
 
 
+@jax.jit
 def _neighbours(eta, f, log_b, valid):
     """Marginal likelihoods ``(L,)`` of the one-feature flips of ``f``."""
     flips = f[None, :] ^ jnp.eye(f.shape[0], dtype=bool)
@@ -116,11 +125,13 @@ def _transition_counts(z, valid, nf):
     return oh[:-1].T @ oh[1:]
 
 
+@functools.partial(jax.jit, static_argnames=("nf",))
 def _posteriors(prior, data, z, nf, beta=1.0):
     """MNIW posteriors of every feature given the state sequences (likelihood tempered by ``beta``)."""
     return jax.vmap(lambda *st: _stats_posterior(prior, *st))(*_grouped_stats(data.stats, z, data.valid, nf, beta))
 
 
+@functools.partial(jax.jit, static_argnames=("cfg",))
 def _score(cfg, prior, post, f, z, valid):
     """Collapsed ``log p(y, z, F)`` given the feature posteriors ``post`` (see :func:`_score_parts`)."""
     counts = jax.vmap(_transition_counts, (0, 0, None))(z, valid, f.shape[1])
@@ -152,6 +163,7 @@ def _collapsed_score(cfg, prior, fstats, f, counts):
     return _score_parts(cfg, prior, post, f, counts)
 
 
+@jax.jit
 def _emissions(a, sigma, data):
     return jax.vmap(_var_loglik, (None, None, 0, 0))(a, sigma, data.x, data.y)
 
@@ -160,16 +172,23 @@ def _prepare(pre: Preprocessed, prior: MNIW, ar_order: int, bias: bool, basis=No
     """The sampler's arrays: regressors (times ``basis.T`` if given, see :func:`_difference_basis`; ``prior``
     must then be in that basis), targets, the real-step mask and per-sample statistics (zero on padding, so
     padding contributes nothing whatever it holds)."""
-    x, y, valid = _regressors(pre.data, pre.mask, ar_order, bias)
+    x, y, valid = _regressors(pre.data, pre.mask, ar_order, bias)  # numpy, on the host
     if basis is not None:
-        x = x @ basis.T
+        x = x @ np.asarray(basis).T
     dtype = jnp.result_type(float)
-    xj, yj, vj = jnp.asarray(x, dtype), jnp.asarray(y, dtype), jnp.asarray(valid)
-    st = tuple(s * vj[..., None, None] for s in _sample_stats(prior, xj, yj))
-    n_flat = vj.size
-    flat = [s.reshape((n_flat,) + s.shape[2:]) for s in st + (vj.astype(dtype),)]
+    return _data_arrays(prior, jnp.asarray(x, dtype), jnp.asarray(y, dtype), jnp.asarray(valid),
+                        jnp.asarray(pre.lengths - ar_order))
+
+
+@jax.jit
+def _data_arrays(prior: MNIW, x, y, valid, lengths) -> _Data:
+    """:func:`_prepare`'s array work, one program: the statistics and their cumulative sums."""
+    dtype = x.dtype
+    st = tuple(s * valid[..., None, None] for s in _sample_stats(prior, x, y))
+    n_flat = valid.size
+    flat = [s.reshape((n_flat,) + s.shape[2:]) for s in st + (valid.astype(dtype),)]
     cum = tuple(jnp.concatenate([jnp.zeros((1,) + f.shape[1:], dtype), jnp.cumsum(f, 0)]) for f in flat)
-    return _Data(xj, yj, vj, jnp.asarray(pre.lengths - ar_order), st, cum)
+    return _Data(x, y, valid, lengths, st, cum)
 
 
 def _prepare_in_difference_basis(pre: Preprocessed, prior: MNIW, ar_order: int, bias: bool):
