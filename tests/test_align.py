@@ -227,10 +227,11 @@ def test_gtw_output_length_warp_properties_and_padded_input():
     np.testing.assert_allclose(w[:, 0], 0.0, atol=1e-12)
     np.testing.assert_allclose(w[:, -1], lens - 1, rtol=1e-12)
     assert np.all(np.diff(w, axis=1) > 0)
-    np.testing.assert_allclose(np.asarray(res.mean), np.asarray(res.aligned).mean(axis=0), rtol=1e-12)
+    aligned = np.asarray(res.aligned)  # indexed in numpy (indexing the jax array compiled a program per index)
+    np.testing.assert_allclose(np.asarray(res.mean), aligned.mean(axis=0), rtol=1e-12)
     for i, s in enumerate(seqs):
-        np.testing.assert_allclose(np.asarray(align.apply_warp(s, w[i])), np.asarray(res.aligned[i]), rtol=1e-12)
-        np.testing.assert_allclose(np.asarray(res.aligned[i, -1]), s[-1], rtol=1e-12)
+        np.testing.assert_allclose(np.asarray(align.apply_warp(s, w[i])), aligned[i], rtol=1e-12)
+        np.testing.assert_allclose(aligned[i, -1], s[-1], rtol=1e-12)
     assert _warp_error(w, taus) < 0.02
     # the same sequences as a NaN-padded array, and vmapped over two sets (traced lengths), agree
     n_max = lens.max()

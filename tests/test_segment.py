@@ -208,11 +208,13 @@ def test_mniw_sample_and_gamma_moments(x64):
     np.testing.assert_allclose(np.mean(s, 0), np.asarray(prior.S) / (13.0 - 3 - 1), rtol=0.06, atol=0.02)
     sd_a = np.sqrt(np.diag(np.asarray(prior.S)) / 9.0).max()  # a rough scale of A's spread
     np.testing.assert_allclose(np.mean(a, 0), prior.M, atol=6 * sd_a / np.sqrt(4000))
+    # one program for the three shapes (eagerly, _gamma compiled each of its operations); moments in numpy
+    draw = jax.jit(lambda a: stream._gamma(stream._Stream.from_key(jax.random.PRNGKey(2), 9 * 20000, 8 * 20000,
+                                                                   jnp.float64), jnp.full(20000, a)))
     for shape in (0.3, 1.0, 5.0):
-        g = stream._gamma(stream._Stream.from_key(jax.random.PRNGKey(2), 9 * 20000, 8 * 20000, jnp.float64),
-                     jnp.full(20000, shape))
-        assert float(jnp.min(g)) > 0
-        np.testing.assert_allclose([jnp.mean(g), jnp.var(g)], [shape, shape], rtol=0.06)
+        g = np.asarray(draw(jnp.asarray(shape, jnp.float64)))
+        assert float(np.min(g)) > 0
+        np.testing.assert_allclose([np.mean(g), np.var(g)], [shape, shape], rtol=0.06)
 
 
 def _rot(th):

@@ -85,8 +85,8 @@ def dba(sequences, lengths=None, *, init=None, n_iter: int = 10) -> DBAResult:
         if bary.shape[1] != seqs.shape[2]:
             raise ValueError(f"init has {bary.shape[1]} channel(s), but the sequences have {seqs.shape[2]}.")
         if is_concrete(bary):
-            _finite_on_host("init", bary)
+            _finite_on_host("init", np.asarray(bary))
         else:
-            bary = check_finite("init", bary)
+            bary = check_finite("init", jnp.asarray(bary))
     bary, cost = _dba_core(bary, seqs, lens, n_iter)
     return DBAResult(bary, cost)

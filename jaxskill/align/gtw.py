@@ -271,7 +271,7 @@ def gtw(sequences, lengths=None, *, length: int | None = None, n_bases: int = 12
     if not np.isfinite(smooth) or not 0 <= smooth <= 0.5:
         raise ValueError(f"smooth must lie in [0, 0.5] (a fraction of the common length), got {smooth!r}.")
     seqs, lens = _stack("sequences", sequences, lengths, 4)
-    m, _, d = seqs.shape
+    m, _, d = (int(v) for v in seqs.shape)
     if m < 2:
         raise ValueError(f"sequences must hold at least 2 sequences to align, got {m}.")
     if length is None:
