@@ -77,6 +77,7 @@ class DMP(eqx.Module):
         return self.weights.shape[-1]
 
 
+@jax.jit
 def phase(t, tau):
     """Canonical system ``s(t) = exp(-alpha_z t / tau)`` with ``s(tau) = 0.01``."""
     return jnp.exp(-_ALPHA_Z * jnp.asarray(t) / tau)
@@ -91,6 +92,7 @@ def _centres_widths(n_basis: int, overlap: float = _OVERLAP):
     return c, h
 
 
+@functools.partial(jax.jit, static_argnames=("n_basis", "overlap"))
 def basis(s, n_basis: int, overlap: float = _OVERLAP):
     """Phase-weighted normalized kernels ``s psi_i(s) / sum_j psi_j(s)``, shape ``s.shape + (N,)``."""
     c, h = _centres_widths(n_basis, overlap)
@@ -147,6 +149,8 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
     Returns:
         A :class:`DMP` with ``tau = (T - 1) dt``.
     """
+    # Checks on the host (shapes, options, and values where y is concrete), then one compiled program per
+    # shape and options (_fit_kernel); run op by op, a fit compiled hundreds of small programs.
     check_choice("formulation", formulation, set(FORMULATIONS))
     check_choice("method", method, {"ridge", "lwr"})
     check_positive("dt", dt)
@@ -155,22 +159,21 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
     if not isinstance(n_basis, (int, np.integer)) or n_basis < 2:
         raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}.")
     y = as_float_array("y", y, min_ndim=1)
-    if y.ndim == 1:
-        y = y[:, None]
     # A batch (..., T, D) of equally long demonstrations shares the phase and the design matrix: every
-    # step below broadcasts over the leading axes, and one matmul fits them all.
-    n, n_ch = y.shape[-2:]
+    # step of the kernel broadcasts over the leading axes, and one matmul fits them all.
+    shape = y.shape + (1,) if y.ndim == 1 else y.shape
+    n, n_ch = shape[-2:]
     if n < max(n_basis, 3):
         raise ValueError(f"y has {n} samples, fewer than n_basis = {n_basis} (and at least 3 are needed).")
-    check_finite("y", y)
+    concrete = is_concrete(y)
+    if concrete:
+        check_finite("y", y)  # traced: checked inside the kernel
     if formulation == "movement_primitives" and method != "ridge":
         raise ValueError("formulation 'movement_primitives' uses one ridge solve; pass method='ridge'.")
-    k = jnp.full(y.shape[:-2] + (n_ch,), _MP_K if (stiffness is None or formulation == "movement_primitives")
-                 else float(stiffness), y.dtype)
-    tau = jnp.asarray((n - 1) * dt, y.dtype)
-    start, goal = y[..., 0, :], y[..., -1, :]
-    if formulation == "ijspeert" and is_concrete(y):
-        same = np.isclose(np.asarray(goal), np.asarray(start), rtol=0, atol=1e-9 * (1 + np.abs(np.asarray(goal))))
+    if formulation == "ijspeert" and concrete:
+        y_np = np.asarray(y).reshape(shape)
+        start, goal = y_np[..., 0, :], y_np[..., -1, :]
+        same = np.isclose(goal, start, rtol=0, atol=1e-9 * (1 + np.abs(goal)))
         if np.any(same):
             channels = np.flatnonzero(same.reshape(-1, n_ch).any(axis=0)).tolist()
             warnings.warn(
@@ -178,6 +181,31 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
                 "vanishes there, so the shape cannot be learned (its weights are set to 0 and the channel rolls "
                 "out as a constant). Use formulation='park' or 'movement_primitives' for such channels.",
                 stacklevel=2)
+    if overlap is None:
+        overlap = _OVERLAP if method == "ridge" else 0.1
+    if formulation == "movement_primitives" and overlap != _OVERLAP:
+        raise ValueError(f"formulation 'movement_primitives' uses overlap {_OVERLAP}, got {overlap}.")
+    if not 0 < overlap < 1:
+        raise ValueError(f"overlap must lie in (0, 1), got {overlap}.")
+    k = _MP_K if (stiffness is None or formulation == "movement_primitives") else float(stiffness)
+    return _fit_kernel(y, dt=float(dt), n_basis=int(n_basis), formulation=formulation,
+                       reg=float(reg), method=method, stiffness=k, overlap=float(overlap), check=not concrete)
+
+
+@functools.partial(jax.jit, static_argnames=("dt", "n_basis", "formulation", "reg", "method", "stiffness",
+                                             "overlap", "check"))
+def _fit_kernel(y, *, dt: float, n_basis: int, formulation: str, reg: float, method: str, stiffness: float,
+                overlap: float, check: bool) -> DMP:
+    """:func:`fit`'s computation on checked options, ``y`` ``(..., T, D)`` or ``(T,)``; ``check``: y is
+    traced (its values are checked here)."""
+    if check:
+        y = check_finite("y", y)
+    if y.ndim == 1:
+        y = y[:, None]
+    n, n_ch = y.shape[-2:]
+    k = jnp.full(y.shape[:-2] + (n_ch,), stiffness, y.dtype)
+    tau = jnp.asarray((n - 1) * dt, y.dtype)
+    start, goal = y[..., 0, :], y[..., -1, :]
     # numpy.gradient's estimate, as movement_primitives: central inside, one-sided at the ends
     yd = cast(jax.Array, jnp.gradient(y, dt, axis=-2)).at[..., -1, :].set(0.0)  # one axis: one array
     ydd = cast(jax.Array, jnp.gradient(yd, dt, axis=-2)).at[..., -1, :].set(0.0)
@@ -187,19 +215,12 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
     s = phase(jnp.arange(n, dtype=y.dtype) * dt, tau)
     scale, offset = _forcing_amplitude(formulation, k, start, goal)
     target = force - row(offset) * s[:, None]
-    if overlap is None:
-        overlap = _OVERLAP if method == "ridge" else 0.1
-    if formulation == "movement_primitives" and overlap != _OVERLAP:
-        raise ValueError(f"formulation 'movement_primitives' uses overlap {_OVERLAP}, got {overlap}.")
-    if not 0 < overlap < 1:
-        raise ValueError(f"overlap must lie in (0, 1), got {overlap}.")
     if method == "ridge":
         # The design matrix depends only on (T, dt, N, overlap): its regularized pseudo-inverse is computed
         # once in float64 and the fit is one matmul. Solving X^T X w = X^T F in float32 instead lost up to
         # 4 % of the rolled-out values to rounding (cond(X^T X) ~ 1e8 with kernels overlapping at 0.8),
         # and how much depended on the batch shape XLA compiled for.
-        proj = _ridge_projection(n, float(dt), n_basis, float(overlap), float(reg),
-                                 formulation == "movement_primitives")
+        proj = _ridge_projection(n, dt, n_basis, overlap, reg, formulation == "movement_primitives")
         w = jnp.einsum("nt,...td->...dn", jnp.asarray(proj, y.dtype), target)
     else:
         # LWR: w_i = sum_t psi_i s a F / sum_t psi_i (s a)^2 with the unnormalized kernel as the weighting
@@ -218,9 +239,16 @@ def scale_channels(dmp: DMP, factor, channels=None) -> DMP:
     The rolled-out channel becomes ``factor`` times the original (the transformation system is linear),
     Zhang et al.'s generalization by a stiffness scale.
     """
+    if channels is not None and is_concrete(channels):
+        channels = np.asarray(channels, dtype=np.int32)  # int32: the index dtype with and without x64
+    return _scale_channels(dmp, factor, channels)
+
+
+@jax.jit
+def _scale_channels(dmp: DMP, factor, channels) -> DMP:
     factor = jnp.asarray(factor, dmp.goal.dtype)
     mask = jnp.ones(dmp.goal.shape, bool) if channels is None else jnp.zeros(dmp.goal.shape, bool).at[
-        jnp.asarray(channels)].set(True)
+        channels].set(True)
     f = jnp.where(mask, factor, 1.0)
     w_scale = f if dmp.formulation != "ijspeert" else jnp.ones_like(f)
     return eqx.tree_at(lambda m: (m.weights, m.start, m.goal), dmp,
@@ -230,8 +258,18 @@ def scale_channels(dmp: DMP, factor, channels=None) -> DMP:
 def select_channels(dmp: DMP, channels) -> DMP:
     """The DMP of some of a DMP's channels (e.g. the stiffness channels 3:6 of a motion + stiffness DMP):
     ``channels`` a slice or a sequence of indices. The channels keep their phase (``tau``)."""
-    idx = channels if isinstance(channels, slice) else np.asarray(channels, dtype=int)
-    return DMP(dmp.weights[idx], dmp.start[idx], dmp.goal[idx], dmp.tau, dmp.stiffness[idx], dmp.formulation,
+    if isinstance(channels, slice):
+        idx = tuple(range(dmp.goal.shape[0]))[channels]
+    else:
+        idx = tuple(int(i) for i in np.asarray(channels, dtype=int).reshape(-1))
+    return _select_channels(dmp, idx)
+
+
+@functools.partial(jax.jit, static_argnames=("idx",))
+def _select_channels(dmp: DMP, idx: tuple) -> DMP:
+    """``idx``: the channels as a tuple of ints (static: a slice is not hashable before Python 3.12)."""
+    i = np.asarray(idx, dtype=int)
+    return DMP(dmp.weights[i], dmp.start[i], dmp.goal[i], dmp.tau, dmp.stiffness[i], dmp.formulation,
                dmp.overlap)
 
 
@@ -259,21 +297,30 @@ def rollout(dmp: DMP, n_steps: int, dt: float, *, start=None, goal=None, tau=Non
     Differentiable w.r.t. the weights, start, goal and tau. The forcing term depends on time only, so it
     is evaluated for every step and stage up front and the scan integrates the linear system.
     """
+    # checks on the host, then one compiled program per shapes and options (_rollout_kernel)
     check_choice("method", method, {"rk4", "euler"})
     check_positive("dt", dt)
     if not isinstance(n_steps, (int, np.integer)) or n_steps < 2:
         raise ValueError(f"n_steps must be an integer >= 2, got {n_steps!r}.")
+    for name, v in (("start", start), ("goal", goal)):
+        if v is not None and jnp.shape(v) != dmp.goal.shape:
+            raise ValueError(f"{name} must have shape {dmp.goal.shape}, got {jnp.shape(v)}.")
+    tau_ = dmp.tau if tau is None else tau
+    if jnp.ndim(tau_) != 0:
+        raise ValueError(f"tau must be a scalar (vmap over DMPs of different durations), got shape {jnp.shape(tau_)}.")
+    if is_concrete(tau_) and not float(tau_) > 0:
+        raise ValueError(f"tau must be positive, got {float(tau_)}.")
+    return _rollout_kernel(dmp, start, goal, tau, n_steps=int(n_steps), dt=float(dt), method=method,
+                           int_dt=float(int_dt))
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "dt", "method", "int_dt"))
+def _rollout_kernel(dmp: DMP, start, goal, tau, *, n_steps: int, dt: float, method: str, int_dt: float):
+    """:func:`rollout`'s computation; ``start``, ``goal``, ``tau`` ``None`` for the demonstration's."""
     dtype = dmp.goal.dtype
     start = dmp.start if start is None else jnp.asarray(start, dtype)
     goal = dmp.goal if goal is None else jnp.asarray(goal, dtype)
     tau = dmp.tau if tau is None else jnp.asarray(tau, dtype)
-    for name, v in (("start", start), ("goal", goal)):
-        if v.shape != dmp.goal.shape:
-            raise ValueError(f"{name} must have shape {dmp.goal.shape}, got {v.shape}.")
-    if jnp.ndim(tau) != 0:
-        raise ValueError(f"tau must be a scalar (vmap over DMPs of different durations), got shape {jnp.shape(tau)}.")
-    if is_concrete(tau) and not float(tau) > 0:
-        raise ValueError(f"tau must be positive, got {float(tau)}.")
     k = dmp.stiffness
     scale, offset = _forcing_amplitude(dmp.formulation, k, start, goal)
     damping = 2.0 * jnp.sqrt(k)

@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -42,6 +44,7 @@ class FitInfo(eqx.Module):
     min_eigenvalue: Float[Array, ""]
 
 
+@jax.jit
 def log_gaussian(x, mean, cov):
     """``log N(x; mean, cov)`` for ``x`` ``(..., D)`` via a Cholesky factor."""
     d = mean.shape[-1]
@@ -52,12 +55,14 @@ def log_gaussian(x, mean, cov):
     return -0.5 * (jnp.sum(sol**2, axis=-1) + logdet + d * jnp.log(2 * jnp.pi))
 
 
+@jax.jit
 def responsibilities(gmm: GMM, x):
     """Posterior component probabilities ``(N, K)`` of samples ``x`` ``(N, D)``."""
     lp = _component_logpdf(gmm, x)
     return jnp.exp(lp - jax.nn.logsumexp(lp, axis=1, keepdims=True))
 
 
+@jax.jit
 def log_likelihood(gmm: GMM, x, mask=None):
     """Mean log likelihood per sample (over samples where ``mask`` holds)."""
     lse = jax.nn.logsumexp(_component_logpdf(gmm, x), axis=1)
@@ -137,6 +142,7 @@ def fit_gmm(key, x, n_components: int, *, n_iter: int = 100, tol: float = 1e-6, 
     Returns:
         ``(GMM, FitInfo)``. The log likelihood never decreases over the iterations.
     """
+    # checks on the host (values only where concrete), then one compiled program (_fit_gmm_kernel)
     check_choice("init", init, {"kmeans++", "time", "random"})
     x = as_float_array("x", x, min_ndim=2)
     if x.ndim != 2:
@@ -148,10 +154,25 @@ def fit_gmm(key, x, n_components: int, *, n_iter: int = 100, tol: float = 1e-6, 
     if reg < 0:
         raise ValueError(f"reg must be >= 0, got {reg}.")
     check_positive("n_iter", n_iter)
+    if mask is not None and jnp.shape(mask) != x.shape[:1]:
+        raise ValueError(f"mask must have shape ({x.shape[0]},), got {jnp.shape(mask)}.")
+    concrete = is_concrete(x) and is_concrete(mask)
+    if concrete:
+        used = np.ones(x.shape, bool)
+        if mask is not None:
+            used = used & (np.asarray(mask, float)[:, None] > 0)
+        check_finite("x", x, jnp.asarray(used))  # (an Array, as annotated; no program)
+    return _fit_gmm_kernel(key, x, mask, n_components=int(n_components), n_iter=int(n_iter), tol=float(tol),
+                           reg=float(reg), init=init, check=not concrete)
+
+
+@functools.partial(jax.jit, static_argnames=("n_components", "n_iter", "tol", "reg", "init", "check"))
+def _fit_gmm_kernel(key, x, mask, *, n_components: int, n_iter: int, tol: float, reg: float, init: str,
+                    check: bool):
+    """:func:`fit_gmm`'s EM on checked options; ``check``: the data are traced (checked here)."""
     w = jnp.ones(x.shape[0], x.dtype) if mask is None else jnp.asarray(mask).astype(x.dtype)
-    if w.shape != x.shape[:1]:
-        raise ValueError(f"mask must have shape ({x.shape[0]},), got {w.shape}.")
-    check_finite("x", x, (w > 0)[:, None] & jnp.ones(x.shape, bool))
+    if check:
+        x = check_finite("x", x, (w > 0)[:, None] & jnp.ones(x.shape, bool))
     x = jnp.where((w > 0)[:, None], x, 0.0)
     # EM runs on data centred at their mean (the moment form of the covariance update needs it for
     # accuracy); the means are shifted back at the end.
@@ -180,7 +201,7 @@ def fit_gmm(key, x, n_components: int, *, n_iter: int = 100, tol: float = 1e-6, 
                 it + jnp.where(accept, 1, 0)), pick(ll, ll_new)
 
     (gmm, _, _, converged, iters), history = jax.lax.scan(
-        step, (gmm, resp0, ll0, jnp.asarray(False), jnp.asarray(0)), None, length=int(n_iter))
+        step, (gmm, resp0, ll0, jnp.asarray(False), jnp.asarray(0)), None, length=n_iter)
     gmm = eqx.tree_at(lambda g: g.means, gmm, gmm.means + centre)
     min_eig = jnp.min(jnp.linalg.eigvalsh(gmm.covariances))
     return gmm, FitInfo(history, iters, converged, min_eig)
@@ -196,17 +217,28 @@ def conditional_mixture(means, covariances, h, x_in, in_idx, out_idx):
         means, covariances: ``(K, D)`` and ``(K, D, D)``.
         h: ``(M, K)`` weights of the components at each input (GMR responsibilities, HSMM forward weights).
         x_in: ``(M, d_in)``.
-        in_idx, out_idx: numpy index arrays.
+        in_idx, out_idx: index sequences (concrete integers).
 
     Returns:
         ``(mean, cov)``: ``(M, d_out)`` and ``(M, d_out, d_out)``.
     """
-    s_ii = covariances[:, in_idx][:, :, in_idx]
-    s_oi = covariances[:, out_idx][:, :, in_idx]
-    s_oo = covariances[:, out_idx][:, :, out_idx]
+    return _conditional_mixture(means, covariances, h, x_in, _index_tuple(in_idx), _index_tuple(out_idx))
+
+
+def _index_tuple(idx) -> tuple:
+    """Index sequence -> a tuple of ints (hashable, for the static arguments of the kernels)."""
+    return tuple(int(i) for i in np.asarray(idx, dtype=int).reshape(-1))
+
+
+@functools.partial(jax.jit, static_argnames=("in_idx", "out_idx"))
+def _conditional_mixture(means, covariances, h, x_in, in_idx: tuple, out_idx: tuple):
+    i, o = np.asarray(in_idx, dtype=int), np.asarray(out_idx, dtype=int)
+    s_ii = covariances[:, i][:, :, i]
+    s_oi = covariances[:, o][:, :, i]
+    s_oo = covariances[:, o][:, :, o]
     gain = jnp.swapaxes(jnp.linalg.solve(s_ii, jnp.swapaxes(s_oi, 1, 2)), 1, 2)  # S_oi S_ii^-1, (K, o, i)
     cond_cov = s_oo - gain @ jnp.swapaxes(s_oi, 1, 2)
-    mu_i, mu_o = means[:, in_idx], means[:, out_idx]
+    mu_i, mu_o = means[:, i], means[:, o]
     cond_mean = mu_o[None] + jnp.einsum("koi,mki->mko", gain, x_in[:, None, :] - mu_i[None])  # (M, K, o)
     mean = jnp.einsum("mk,mko->mo", h, cond_mean)
     second = jnp.einsum("mk,koq->moq", h, cond_cov) + jnp.einsum("mk,mko,mkq->moq", h, cond_mean, cond_mean)
@@ -224,25 +256,30 @@ def gmr(gmm: GMM, x_in, in_idx, out_idx):
     Returns:
         ``(mean, cov)``: ``(M, d_out)`` and ``(M, d_out, d_out)`` (no leading axis for 1-D input).
     """
-    in_idx = np.asarray(in_idx, int).reshape(-1)
-    out_idx = np.asarray(out_idx, int).reshape(-1)
+    in_idx, out_idx = _index_tuple(in_idx), _index_tuple(out_idx)
     d = gmm.means.shape[-1]
     for name, idx in (("in_idx", in_idx), ("out_idx", out_idx)):
-        if idx.size == 0 or np.any(idx < 0) or np.any(idx >= d):
-            raise ValueError(f"{name} must index dimensions 0..{d - 1}, got {idx.tolist()}.")
-    if np.intersect1d(in_idx, out_idx).size:
-        raise ValueError(f"in_idx and out_idx overlap: {np.intersect1d(in_idx, out_idx).tolist()}.")
+        if len(idx) == 0 or min(idx) < 0 or max(idx) >= d:
+            raise ValueError(f"{name} must index dimensions 0..{d - 1}, got {list(idx)}.")
+    if set(in_idx) & set(out_idx):
+        raise ValueError(f"in_idx and out_idx overlap: {sorted(set(in_idx) & set(out_idx))}.")
     x_in = as_float_array("x_in", x_in, min_ndim=1)
-    single = x_in.ndim == 1
-    xs = x_in[None] if single else x_in
-    if xs.shape[-1] != in_idx.size:
-        raise ValueError(f"x_in must have {in_idx.size} input dimension(s), got shape {x_in.shape}.")
+    if x_in.shape[-1] != len(in_idx):
+        raise ValueError(f"x_in must have {len(in_idx)} input dimension(s), got shape {x_in.shape}.")
     if is_concrete(gmm.covariances):
         eig = np.linalg.eigvalsh(np.asarray(gmm.covariances))
         if np.any(eig <= 0):
             raise ValueError("gmm has a covariance that is not positive definite; refit with a larger reg.")
+    return _gmr(gmm, x_in, in_idx, out_idx)
+
+
+@functools.partial(jax.jit, static_argnames=("in_idx", "out_idx"))
+def _gmr(gmm: GMM, x_in, in_idx: tuple, out_idx: tuple):
+    single = x_in.ndim == 1
+    xs = x_in[None] if single else x_in
+    i = np.asarray(in_idx, dtype=int)
     logp = jax.vmap(lambda m, c: log_gaussian(xs, m, c), out_axes=1)(
-        gmm.means[:, in_idx], gmm.covariances[:, in_idx][:, :, in_idx]) + jnp.log(gmm.weights)
+        gmm.means[:, i], gmm.covariances[:, i][:, :, i]) + jnp.log(gmm.weights)
     h = jnp.exp(logp - jax.nn.logsumexp(logp, axis=1, keepdims=True))  # (M, K)
-    mean, cov = conditional_mixture(gmm.means, gmm.covariances, h, xs, in_idx, out_idx)
+    mean, cov = _conditional_mixture(gmm.means, gmm.covariances, h, xs, in_idx, out_idx)
     return (mean[0], cov[0]) if single else (mean, cov)

@@ -23,6 +23,7 @@ separate models ``P(x, xd)``, ``P(x, k)``, ``P(x, F)`` of the multimodal HSMM pa
 
 from __future__ import annotations
 
+import functools
 import math
 
 import equinox as eqx
@@ -31,8 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._checks import as_float_array, check_finite
-from .gmm import conditional_mixture, log_gaussian
+from ._checks import as_float_array, check_finite, is_concrete
+from .gmm import _index_tuple, conditional_mixture, log_gaussian
 
 __all__ = ["HSMM", "forward", "duration_logpmf", "fit_hsmm", "hsmm_gmr", "fit_modalities",
            "reproduce_modalities", "HSMMFitInfo"]
@@ -56,6 +57,7 @@ class HSMM(eqx.Module):
         return self.init.shape[0]
 
 
+@jax.jit
 def duration_logpmf(hsmm: HSMM):
     """``(t_max, K)`` log of the Gaussian duration densities on ``d = 1..t_max``, normalized per state."""
     d = jnp.arange(1, hsmm.t_max + 1, dtype=hsmm.means.dtype)[:, None]
@@ -68,8 +70,8 @@ def _component_loglik(means, covariances, x):
     return jax.vmap(lambda m, c: log_gaussian(x, m, c), out_axes=1)(means, covariances)
 
 
-def _emission_loglik(hsmm: HSMM, x, in_idx):
-    idx = np.arange(hsmm.means.shape[-1]) if in_idx is None else np.asarray(in_idx, int).reshape(-1)
+def _emission_loglik(hsmm: HSMM, x, in_idx: tuple):
+    idx = np.asarray(in_idx, dtype=int)
     return _component_loglik(hsmm.means[:, idx], hsmm.covariances[:, idx][:, :, idx], x)
 
 
@@ -112,20 +114,42 @@ def forward(hsmm: HSMM, x=None, in_idx=None, *, n_steps: int | None = None):
     Returns:
         ``(log_alpha, h)``, each ``(T, K)``.
     """
+    # checks on the host, then one compiled program per shapes (_forward_kernel)
     if x is None:
         if n_steps is None:
             raise ValueError("the duration-only forward pass needs n_steps.")
-        log_b = jnp.zeros((int(n_steps), hsmm.n_states), hsmm.means.dtype)
+        return _forward_kernel(hsmm, None, (), int(n_steps), False)
+    idx = tuple(range(hsmm.means.shape[-1])) if in_idx is None else _index_tuple(in_idx)
+    x, check = _checked_obs("x", x, len(idx))
+    return _forward_kernel(hsmm, x, idx, None, check)
+
+
+def _checked_obs(name: str, x, width: int):
+    """``x`` ``(T, width)`` as a float array, its values checked on the host where concrete; returns it and
+    whether the kernel must check them (traced)."""
+    x = as_float_array(name, x, min_ndim=2)
+    if x.ndim != 2 or x.shape[1] != width:
+        raise ValueError(f"{name} must have shape (T, {width}), got {x.shape}.")
+    concrete = is_concrete(x)
+    if concrete:
+        check_finite(name, x)
+    return x, not concrete
+
+
+def _alpha_h(hsmm: HSMM, x, in_idx: tuple, n_steps: int | None, check: bool):
+    """``(log_alpha, h)`` (traced code of :func:`forward` and :func:`hsmm_gmr`)."""
+    if x is None:
+        log_b = jnp.zeros((n_steps, hsmm.n_states), hsmm.means.dtype)
     else:
-        x = as_float_array("x", x, min_ndim=2)
-        width = hsmm.means.shape[-1] if in_idx is None else len(np.asarray(in_idx).reshape(-1))
-        if x.ndim != 2 or x.shape[1] != width:
-            raise ValueError(f"x must have shape (T, {width}), got {x.shape}.")
-        check_finite("x", x)
+        if check:
+            x = check_finite("x", x)
         log_b = _emission_loglik(hsmm, x, in_idx)
     log_alpha = _forward_from_loglik(hsmm, log_b)
     h = jnp.exp(log_alpha - jax.nn.logsumexp(log_alpha, axis=1, keepdims=True))
     return log_alpha, h
+
+
+_forward_kernel = jax.jit(_alpha_h, static_argnums=(2, 3, 4))
 
 
 def hsmm_gmr(hsmm: HSMM, x_ref, in_idx, out_idx):
@@ -139,10 +163,15 @@ def hsmm_gmr(hsmm: HSMM, x_ref, in_idx, out_idx):
     Returns:
         ``(mean, cov, h)``: ``(T, d_out)``, ``(T, d_out, d_out)`` (law of total covariance) and ``(T, K)``.
     """
-    in_idx = np.asarray(in_idx, int).reshape(-1)
-    out_idx = np.asarray(out_idx, int).reshape(-1)
-    _, h = forward(hsmm, x_ref, in_idx)
-    mean, cov = conditional_mixture(hsmm.means, hsmm.covariances, h, jnp.asarray(x_ref), in_idx, out_idx)
+    in_idx, out_idx = _index_tuple(in_idx), _index_tuple(out_idx)
+    x, check = _checked_obs("x", x_ref, len(in_idx))
+    return _hsmm_gmr_kernel(hsmm, x, in_idx, out_idx, check)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3, 4))
+def _hsmm_gmr_kernel(hsmm: HSMM, x, in_idx: tuple, out_idx: tuple, check: bool):
+    _, h = _alpha_h(hsmm, x, in_idx, None, check)
+    mean, cov = conditional_mixture(hsmm.means, hsmm.covariances, h, x, in_idx, out_idx)
     return mean, cov, h
 
 
@@ -198,29 +227,48 @@ def fit_hsmm(key, demos, n_states: int, *, mask=None, n_iter: int = 50, reg: flo
     see the code for its exact MAP form); durations are the mean and standard deviation (at least
     ``min_std`` samples) of the run lengths of the most likely state; ``t_max = ceil(gamma T_max / K)``.
     ``key`` is accepted for a uniform API (the initialization is deterministic).
+
+    The mask must be concrete (``t_max``, a shape, comes from the longest demonstration); the demonstrations
+    may be traced.
     """
     del key
     demos = as_float_array("demos", demos, min_ndim=3)
     if demos.ndim != 3:
         raise ValueError(f"demos must have shape (M, T, D), got {demos.shape}.")
-    m_demos, n, dim = demos.shape
+    m_demos, n, _ = demos.shape
     if not isinstance(n_states, (int, np.integer)) or n_states < 2:
         raise ValueError(f"n_states must be an integer >= 2, got {n_states!r}.")
-    mask = jnp.ones((m_demos, n), bool) if mask is None else jnp.asarray(mask, bool)
-    if mask.shape != (m_demos, n):
-        raise ValueError(f"mask must have shape ({m_demos}, {n}), got {mask.shape}.")
-    lengths = jnp.sum(mask, axis=1)
-    if np.min(np.asarray(lengths)) < n_states:
+    # on the host: the lengths fix t_max (a shape) and are checked; the EM is one compiled program
+    mask_np = np.ones((m_demos, n), bool) if mask is None else np.asarray(mask, bool)
+    if mask_np.shape != (m_demos, n):
+        raise ValueError(f"mask must have shape ({m_demos}, {n}), got {mask_np.shape}.")
+    lengths = np.sum(mask_np, axis=1)
+    if np.min(lengths) < n_states:
         raise ValueError(f"every demonstration needs at least n_states = {n_states} samples; the shortest "
-                         f"has {int(np.min(np.asarray(lengths)))}.")
-    check_finite("demos", demos, mask[..., None] & jnp.ones(demos.shape, bool))
+                         f"has {int(np.min(lengths))}.")
+    concrete = is_concrete(demos)
+    if concrete:
+        check_finite("demos", demos, jnp.asarray(np.broadcast_to(mask_np[..., None], demos.shape)))
+    t_max = int(math.ceil(gamma * int(np.max(lengths)) / n_states))
+    pi, off, runs_mean, runs_std, means, cov, history = _fit_hsmm_kernel(
+        demos, mask_np, int(n_states), int(n_iter), float(reg), float(min_std), not concrete)
+    return HSMM(pi, off, runs_mean, runs_std, means, cov, t_max), HSMMFitInfo(history)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5, 6))
+def _fit_hsmm_kernel(demos, mask, n_states: int, n_iter: int, reg: float, min_std: float, check: bool):
+    """:func:`fit_hsmm`'s Baum-Welch and run-length durations; ``check``: the demonstrations are traced."""
+    if check:
+        demos = check_finite("demos", demos, mask[..., None] & jnp.ones(demos.shape, bool))
+    dim = demos.shape[-1]
+    lengths = jnp.sum(mask, axis=1)
     x = jnp.where(mask[..., None], demos, 0.0)
     dtype = x.dtype
     # regularization relative to each dimension's variance, so channels in m, N/m and N are treated alike
     n_valid = jnp.sum(mask)
     mean_all = jnp.sum(x, axis=(0, 1)) / n_valid
     var_all = jnp.sum(jnp.where(mask[..., None], (x - mean_all) ** 2, 0.0), axis=(0, 1)) / n_valid
-    t_idx = jnp.arange(n)[None, :]
+    t_idx = jnp.arange(x.shape[1])[None, :]
     seg = jnp.clip((t_idx * n_states) // lengths[:, None], 0, n_states - 1)
     resp = jax.nn.one_hot(seg, n_states, dtype=dtype) * mask[..., None]
     prior = jnp.diag(jnp.maximum(var_all, jnp.finfo(dtype).tiny))
@@ -259,7 +307,7 @@ def fit_hsmm(key, demos, n_states: int, *, mask=None, n_iter: int = 50, reg: flo
         g, xi_sum, ll = e_step(params)
         return m_step(g, xi_sum + 1e-12, g[:, 0].sum(0) + 1e-12), ll
 
-    params, history = jax.lax.scan(em, params, None, length=int(n_iter))
+    params, history = jax.lax.scan(em, params, None, length=n_iter)
     g, _, _ = e_step(params)
     pi, trans, means, cov = params
     # durations from the occupancy: run lengths of the most likely state
@@ -270,9 +318,7 @@ def fit_hsmm(key, demos, n_states: int, *, mask=None, n_iter: int = 50, reg: flo
     # a state never left (the last one) gets uniform exits, which a reproduction never uses
     off = jnp.where(row > 1e-12, off / jnp.maximum(row, 1e-12), (1 - jnp.eye(n_states, dtype=dtype))
                     / (n_states - 1))
-    t_max = int(math.ceil(gamma * int(np.max(np.asarray(lengths))) / n_states))
-    model = HSMM(pi, off, runs_mean, jnp.maximum(runs_std, min_std), means, cov, t_max)
-    return model, HSMMFitInfo(history)
+    return pi, off, runs_mean, jnp.maximum(runs_std, min_std), means, cov, history
 
 
 def _run_length_stats(state, mask, k, dtype):
@@ -303,7 +349,10 @@ def fit_modalities(key, x, modalities: dict, n_states: int, **kwargs) -> dict:
         m = as_float_array(name, m, min_ndim=3)
         if m.shape[:2] != x.shape[:2]:
             raise ValueError(f"modality {name!r} must have shape {x.shape[:2]} + (d,), got {m.shape}.")
-        out[name], _ = fit_hsmm(jax.random.fold_in(key, i), jnp.concatenate([x, m], axis=-1), n_states, **kwargs)
+        # concrete data are joined in numpy: eagerly, jnp.concatenate compiles a program per shape
+        both = (np.concatenate([np.asarray(x), np.asarray(m)], axis=-1) if is_concrete(x) and is_concrete(m)
+                else jnp.concatenate([x, m], axis=-1))
+        out[name], _ = fit_hsmm(jax.random.fold_in(key, i), both, n_states, **kwargs)
     return out
 
 
@@ -314,6 +363,6 @@ def reproduce_modalities(models: dict, x_ref) -> dict:
     out = {}
     for name, model in models.items():
         d = model.means.shape[-1]
-        mean, _, _ = hsmm_gmr(model, x_ref, np.arange(dx), np.arange(dx, d))
+        mean, _, _ = hsmm_gmr(model, x_ref, range(dx), range(dx, d))
         out[name] = mean
     return out
