@@ -162,20 +162,22 @@ def build(trajectory, boundaries, dt: float, *, n_stiffness: int = 1, n_basis: i
         raise ValueError(f"boundaries must increase strictly from 0 to L = {n}, got {b.tolist()}.")
     groups = tuple((lo, hi, f) for lo, hi, f in ((0, d - n_stiffness, motion_formulation),
                                                   (d - n_stiffness, d, stiffness_formulation)) if hi > lo)
+    # the segments are cut in numpy: slicing the JAX array compiled a program per slice
+    y_np = np.asarray(y)
     if smooth > 0:
-        y = jnp.asarray(_gaussian_smooth(np.asarray(y), float(smooth)), y.dtype)
-    span_ref = np.ptp(np.asarray(y), axis=0)
+        y_np = _gaussian_smooth(y_np, float(smooth)).astype(y_np.dtype)
+    span_ref = np.ptp(y_np, axis=0)
     segments = []
     for k in range(len(b) - 1):
         end = b[k + 1] + 1 if k < len(b) - 2 else n
         if end - b[k] < max(n_basis, 3):
             raise ValueError(f"boundaries give segment {k} {end - b[k]} samples, fewer than n_basis = {n_basis}.")
-        seg = y[b[k]:end]
+        seg = y_np[b[k]:end]
         fits = []
         for lo, hi, form in groups:
             part = seg[:, lo:hi]
             if form == "ijspeert":
-                span = np.abs(np.asarray(part[-1] - part[0]))
+                span = np.abs(part[-1] - part[0])
                 if np.any(span <= min_span * np.maximum(span_ref[lo:hi], 1e-12)):
                     form = "park"
             fits.append(_fit(part, float(dt), n_basis=n_basis, formulation=form, reg=float(reg)))
@@ -184,7 +186,8 @@ def build(trajectory, boundaries, dt: float, *, n_stiffness: int = 1, n_basis: i
                         float(dt))
 
 
-# one compiled fit per segment shape: eager, each of fit's operations would compile once per shape
+# traced segments: as before (dmp.fit is one program per shape either way), its value checks and
+# ijspeert's start-equals-goal warning stay with build's own min_span test
 _fit = eqx.filter_jit(dmp_mod.fit)
 
 
@@ -197,6 +200,7 @@ def _gaussian_smooth(y: np.ndarray, sigma: float) -> np.ndarray:
     return np.stack([np.convolve(padded[:, j], kernel, mode="valid") for j in range(y.shape[1])], axis=1)
 
 
+@eqx.filter_jit
 def segment_goals(skill: SegmentSkill) -> Float[Array, "S D"]:
     """The demonstrated goal of every segment, ``(S, D)`` (segment ``k``'s goal is ``k + 1``'s start)."""
     return jnp.stack([jnp.concatenate([m.goal for m in seg]) for seg in skill.dmps])
@@ -235,8 +239,13 @@ def _reproduce(skill: SegmentSkill, start, goals) -> Profile:
     return Profile(jnp.concatenate(xs), jnp.concatenate(xds), jnp.stack(gaps))
 
 
-def _as_vector(name: str, value, shape, dtype):
-    v = as_float_array(name, value).astype(dtype)
+def _dtype(skill: SegmentSkill):
+    return skill.dmps[0][0].goal.dtype
+
+
+def _as_vector(name: str, value, shape):
+    """``value`` as a float array of ``shape`` (checked here; cast to the skill's dtype in the kernel)."""
+    v = as_float_array(name, value)
     if v.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {v.shape}.")
     return v
@@ -256,14 +265,17 @@ def reproduce(skill: SegmentSkill, *, start=None, goals=None) -> Profile:
         ``vmap`` over a batch of starts or goals.
     """
     # the checks run outside the compiled function: filter_jit's cache would skip them on a hit
-    demo_goals = segment_goals(skill)
-    dtype = demo_goals.dtype
-    start = _start(skill) if start is None else _as_vector("start", start, (skill.n_channels,), dtype)
-    goals = demo_goals if goals is None else _as_vector("goals", goals, demo_goals.shape, dtype)
+    start = None if start is None else _as_vector("start", start, (skill.n_channels,))
+    goals = None if goals is None else _as_vector("goals", goals, (skill.n_segments, skill.n_channels))
     return _reproduce_jit(skill, start, goals)
 
 
-_reproduce_jit = eqx.filter_jit(_reproduce)
+@eqx.filter_jit
+def _reproduce_jit(skill: SegmentSkill, start, goals) -> Profile:
+    """``start``, ``goals`` ``None`` for the demonstrated ones."""
+    start = _start(skill) if start is None else start.astype(_dtype(skill))
+    goals = segment_goals(skill) if goals is None else goals.astype(_dtype(skill))
+    return _reproduce(skill, start, goals)
 
 
 def _channels(channels, d: int) -> tuple:
@@ -298,14 +310,14 @@ def generalize(skill: SegmentSkill, segment: int, goal, *, channels=None) -> Pro
     """
     segment = _check_int("segment", segment, 0, skill.n_segments)
     chans = _channels(channels, skill.n_channels)
-    goals = segment_goals(skill)
-    goal = _as_vector("goal", goal, (len(chans),), goals.dtype)
-    return _generalize_jit(skill, segment, goal, chans)
+    goal = _as_vector("goal", goal, (len(chans),))
+    # segment and channels as int32 arrays, not static: one program serves every segment
+    return _generalize_jit(skill, np.asarray(segment, np.int32), goal, np.asarray(chans, np.int32))
 
 
 @eqx.filter_jit
 def _generalize_jit(skill, segment, goal, chans):
-    goals = segment_goals(skill).at[segment, jnp.asarray(chans)].set(goal)
+    goals = segment_goals(skill).at[segment, chans].set(goal.astype(_dtype(skill)))
     return _reproduce(skill, _start(skill), goals)
 
 
@@ -321,8 +333,7 @@ def goal_for_peak(skill: SegmentSkill, segment: int, peak, *, channel: int = -1)
     """
     segment = _check_int("segment", segment, 0, skill.n_segments - 1)
     (c,) = _channels(channel, skill.n_channels)
-    goals = segment_goals(skill)
-    peak = jnp.asarray(peak, goals.dtype)
+    peak = jnp.asarray(peak)  # an array, so that filter_jit traces it (a Python float would be static)
     if peak.shape != ():
         raise ValueError(f"peak must be a scalar, got shape {peak.shape}.")
     return _goal_for_peak_jit(skill, segment, peak, c)
@@ -331,6 +342,7 @@ def goal_for_peak(skill: SegmentSkill, segment: int, peak, *, channel: int = -1)
 @eqx.filter_jit
 def _goal_for_peak_jit(skill, segment, peak, c):
     goals = segment_goals(skill)
+    peak = peak.astype(goals.dtype)
     a0 = goals[segment, c]
 
     def next_segment(a):
