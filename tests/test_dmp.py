@@ -67,18 +67,20 @@ def test_stiffness_scale_doubles_a_channel(x64):
         m = dmp.fit(y, DT, n_basis=40, formulation=formulation)
         base, _, _ = dmp.rollout(m, 201, DT)
         doubled, _, _ = dmp.rollout(dmp.scale_channels(m, 2.0, channels=[1]), 201, DT)
+        doubled, base = np.asarray(doubled), np.asarray(base)  # (indexing JAX arrays compiles programs)
         np.testing.assert_allclose(doubled[:, 1], 2 * base[:, 1], rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(doubled[:, 0], base[:, 0], rtol=1e-12)
 
 
 def test_vmap_jit_and_grad(x64):
-    ys = jnp.stack([jnp.asarray(_demo(101, 3, seed=s)) for s in range(4)])
+    # reference math in numpy: eager jnp operations would each compile a program
+    ys = np.stack([_demo(101, 3, seed=s) for s in range(4)])
     fit_many = jax.jit(jax.vmap(lambda y: dmp.fit(y, DT, n_basis=20, formulation="park")))
     ms = fit_many(ys)
     xs = jax.vmap(lambda m: dmp.rollout(m, 101, DT)[0])(ms)
     one = dmp.rollout(dmp.fit(ys[2], DT, n_basis=20, formulation="park"), 101, DT)[0]
-    np.testing.assert_allclose(xs[2], one, rtol=1e-10)
-    m = jax.tree.map(lambda a: a[0], ms)
+    np.testing.assert_allclose(np.asarray(xs)[2], one, rtol=1e-10)
+    m = jax.tree.map(lambda a: jnp.asarray(np.asarray(a)[0]), ms)
 
     def loss(w, g, tau):
         mm = dmp.DMP(w, m.start, g, tau, m.stiffness, m.formulation, m.overlap)
@@ -86,15 +88,16 @@ def test_vmap_jit_and_grad(x64):
 
     grads = jax.grad(loss, argnums=(0, 1, 2))(m.weights, m.goal, m.tau)
     eps = 1e-6
-    for i, (arg, g) in enumerate(zip((m.weights, m.goal, m.tau), grads)):
-        direction = jnp.ones_like(arg)
-        args = [m.weights, m.goal, m.tau]
+    loss_jit = jax.jit(loss)  # the finite differences: one program for all six evaluations
+    args = [np.asarray(a) for a in (m.weights, m.goal, m.tau)]
+    for i, (arg, g) in enumerate(zip(args, grads)):
+        direction = np.ones_like(arg)
         args_p = list(args)
         args_m = list(args)
         args_p[i] = arg + eps * direction
         args_m[i] = arg - eps * direction
-        fd = (loss(*args_p) - loss(*args_m)) / (2 * eps)
-        np.testing.assert_allclose(jnp.sum(g * direction), fd, rtol=1e-5)
+        fd = (float(loss_jit(*args_p)) - float(loss_jit(*args_m))) / (2 * eps)
+        np.testing.assert_allclose(np.sum(np.asarray(g) * direction), fd, rtol=1e-5)
 
 
 def test_bad_input():
@@ -109,7 +112,7 @@ def test_bad_input():
     flat = np.column_stack([np.sin(np.linspace(0, np.pi, 100)), np.linspace(0, 1, 100)])
     with pytest.warns(UserWarning, match="start equals goal"):
         m = dmp.fit(flat, DT, n_basis=20, formulation="ijspeert")
-    assert np.all(np.asarray(m.weights[0]) == 0)
+    assert np.all(np.asarray(m.weights)[0] == 0)
     m = dmp.fit(_demo(100, 2), DT, n_basis=20)
     with pytest.raises(ValueError, match="goal must have shape"):
         dmp.rollout(m, 100, DT, goal=np.zeros(3))
@@ -121,10 +124,11 @@ def test_batched_fit_equals_one_by_one(x64):
     ys = np.stack([_demo(151, 3, seed=s) for s in range(5)])
     batch = dmp.fit(ys, DT, n_basis=30, formulation="ijspeert")
     assert batch.weights.shape == (5, 3, 30)
-    xs, _, _ = dmp.rollout(batch, 151, DT)
+    xs = np.asarray(dmp.rollout(batch, 151, DT)[0])
+    weights = np.asarray(batch.weights)
     for i in (0, 4):
         one = dmp.fit(ys[i], DT, n_basis=30, formulation="ijspeert")
-        np.testing.assert_allclose(batch.weights[i], one.weights, rtol=1e-8, atol=1e-8)
+        np.testing.assert_allclose(weights[i], one.weights, rtol=1e-8, atol=1e-8)
         np.testing.assert_allclose(xs[:, i], dmp.rollout(one, 151, DT)[0], rtol=1e-9, atol=1e-12)
 
 

@@ -25,7 +25,7 @@ def test_gmr_equals_gmr_package(x64):
     ref = gmr.GMM(3, priors=w, means=m, covariances=c)
     ours = G.GMM(jnp.asarray(w), jnp.asarray(m), jnp.asarray(c))
     xs = np.array([[0.3], [2.0], [-1.5], [5.0]])
-    mean, cov = G.gmr(ours, xs, [0], [1, 2])
+    mean, cov = (np.asarray(a) for a in G.gmr(ours, xs, [0], [1, 2]))  # numpy: indexing JAX arrays compiles
     for i, x in enumerate(xs):
         mvn = ref.condition([0], x).to_mvn()
         np.testing.assert_allclose(mean[i], mvn.mean, rtol=1e-8, atol=1e-10)
@@ -62,18 +62,19 @@ def test_mask_equals_dropping_samples(x64):
 
 def test_jit_vmap_and_gmr_grad():
     x, *_ = _mixture(400)
-    xs = jnp.stack([jnp.asarray(x, jnp.float32), jnp.asarray(x[::-1], jnp.float32)])
+    # inputs and reference math in numpy: eager jnp operations would each compile a program
+    xs = np.stack([x, x[::-1]]).astype(np.float32)
     fit = jax.jit(jax.vmap(lambda d: G.fit_gmm(jax.random.PRNGKey(0), d, 3, n_iter=30, init="time")[0]))
     g = fit(xs)
     assert g.means.shape == (2, 3, 3) and np.all(np.isfinite(g.means))
-    one = jax.tree.map(lambda a: a[0], g)
-    mean, cov = jax.jit(lambda q: G.gmr(one, q, [0], [1, 2]))(jnp.linspace(-2, 3, 7)[:, None])
+    one = jax.tree.map(lambda a: jnp.asarray(np.asarray(a)[0]), g)
+    mean, cov = jax.jit(lambda q: G.gmr(one, q, [0], [1, 2]))(np.linspace(-2, 3, 7, dtype=np.float32)[:, None])
     assert mean.shape == (7, 2) and cov.shape == (7, 2, 2)
     grad = jax.grad(lambda q: jnp.sum(G.gmr(one, q, [0], [1, 2])[0]))(jnp.array([0.5]))
     eps = 1e-2
-    fd = (jnp.sum(G.gmr(one, jnp.array([0.5 + eps]), [0], [1, 2])[0])
-          - jnp.sum(G.gmr(one, jnp.array([0.5 - eps]), [0], [1, 2])[0])) / (2 * eps)
-    np.testing.assert_allclose(grad[0], fd, rtol=2e-2)
+    fd = (np.sum(np.asarray(G.gmr(one, jnp.array([0.5 + eps]), [0], [1, 2])[0]))
+          - np.sum(np.asarray(G.gmr(one, jnp.array([0.5 - eps]), [0], [1, 2])[0]))) / (2 * eps)
+    np.testing.assert_allclose(np.asarray(grad)[0], fd, rtol=2e-2)
 
 
 def test_bad_input():

@@ -23,8 +23,8 @@ def _tiny(k, t_max, seed=0):
 def _brute_alpha(model, x):
     k, tm = model.n_states, model.t_max
     pd = np.exp(np.asarray(S.duration_logpmf(model)))  # (tm, K)
-    b = np.stack([multivariate_normal(np.asarray(model.means[i]), np.asarray(model.covariances[i])).pdf(x)
-                  for i in range(k)], axis=1)  # (T, K)
+    means, covs = np.asarray(model.means), np.asarray(model.covariances)  # (indexing JAX arrays compiles)
+    b = np.stack([multivariate_normal(means[i], covs[i]).pdf(x) for i in range(k)], axis=1)  # (T, K)
     init, trans = np.asarray(model.init), np.asarray(model.trans)
     n = len(x)
     alpha = np.zeros((n, k))
@@ -65,24 +65,28 @@ def test_em_is_monotone_and_hsmm_gmr_reproduces_pushing(x64):
     """P([x, xd], k, F): conditioning on the reference position and velocity (both known along the path)
     resolves where a push ends; the forward variable alone, on position, lags the release."""
     demos = _pushing()
-    data = jnp.concatenate([demos.position, demos.velocity, demos.stiffness, demos.force], axis=-1)
-    model, info = S.fit_hsmm(jax.random.PRNGKey(0), data, 8, mask=demos.mask, n_iter=40)
+    # the data in numpy: eager jnp operations (and indexing) would each compile a program
+    position, velocity, stiffness, force, true_stiffness, mask = (
+        np.asarray(a) for a in (demos.position, demos.velocity, demos.stiffness, demos.force,
+                                demos.true_stiffness, demos.mask))
+    data = np.concatenate([position, velocity, stiffness, force], axis=-1)
+    model, info = S.fit_hsmm(jax.random.PRNGKey(0), data, 8, mask=mask, n_iter=40)
     ll = np.asarray(info.log_likelihood)
     assert np.all(np.diff(ll) >= -1e-9 * np.abs(ll[1:])), np.diff(ll).min()
     # every padded demonstration in one vmapped call (the padding repeats the last sample)
-    refs = jnp.concatenate([demos.position, demos.velocity], axis=-1)
-    means = jax.jit(jax.vmap(lambda r: S.hsmm_gmr(model, r, [0, 1, 2, 3], [4, 5])[0]))(refs)
+    refs = np.concatenate([position, velocity], axis=-1)
+    means = np.asarray(jax.jit(jax.vmap(lambda r: S.hsmm_gmr(model, r, [0, 1, 2, 3], [4, 5])[0]))(refs))
     def nrmse(j, targets):
         out = []
         for m in range(data.shape[0]):
-            length = int(demos.mask[m].sum())
-            pred, target = np.asarray(means[m, :length, j]), np.asarray(targets[m, :length, 0])
+            length = int(mask[m].sum())
+            pred, target = means[m, :length, j], targets[m, :length, 0]
             out.append(float(np.sqrt(np.mean((pred - target) ** 2)) / np.ptp(target)))
         return np.asarray(out)
 
-    force = nrmse(1, demos.force)
-    recorded_k = nrmse(0, demos.stiffness)  # includes the sEMG estimation noise of each demo
-    true_k = nrmse(0, demos.true_stiffness)  # the demonstrator's stiffness behind it
+    force = nrmse(1, force)
+    recorded_k = nrmse(0, stiffness)  # includes the sEMG estimation noise of each demo
+    true_k = nrmse(0, true_stiffness)  # the demonstrator's stiffness behind it
     assert np.max(force) < 0.10, force
     assert np.mean(recorded_k) < 0.10, recorded_k
     assert np.mean(true_k) < 0.10 and np.max(true_k) < 0.15, true_k
@@ -93,19 +97,22 @@ def test_modalities_one_call_and_duration_only_forward(x64):
     models = S.fit_modalities(jax.random.PRNGKey(0), demos.position,
                               {"velocity": demos.velocity, "stiffness": demos.stiffness, "force": demos.force},
                               6, mask=demos.mask, n_iter=20)
-    out = S.reproduce_modalities(models, demos.position[0])
+    out = S.reproduce_modalities(models, np.asarray(demos.position)[0])  # (indexing JAX arrays compiles)
     assert set(out) == {"velocity", "stiffness", "force"}
     _, h = S.forward(models["stiffness"], None, n_steps=50)
-    assert h.shape == (50, 6) and np.allclose(np.asarray(h).sum(1), 1.0)
-    assert int(np.argmax(np.asarray(h[0]))) == int(np.argmax(np.asarray(models["stiffness"].init)))
+    h = np.asarray(h)
+    assert h.shape == (50, 6) and np.allclose(h.sum(1), 1.0)
+    assert int(np.argmax(h[0])) == int(np.argmax(np.asarray(models["stiffness"].init)))
 
 
 def test_jit_vmap():
     model = _tiny(3, 4)
-    xs = jax.random.normal(jax.random.PRNGKey(0), (5, 20, 2))
+    xs = np.random.default_rng(0).normal(size=(5, 20, 2)).astype(np.float32)  # numpy: no program to compile
     la = jax.jit(jax.vmap(lambda x: S.forward(model, x)[0]))(xs)
-    np.testing.assert_allclose(la[3], S.forward(model, xs[3])[0], rtol=1e-5)
-    g = jax.grad(lambda mu: jax.nn.logsumexp(S.forward(eqx_replace(model, mu), xs[0])[0][-1]))(model.means)
+    np.testing.assert_allclose(np.asarray(la)[3], S.forward(model, xs[3])[0], rtol=1e-5)
+    # grad inside jit: eagerly, each operation after forward's kernel would compile its own program
+    g = jax.jit(jax.grad(lambda mu: jax.nn.logsumexp(S.forward(eqx_replace(model, mu), xs[0])[0][-1])))(
+        model.means)
     assert np.all(np.isfinite(g))
 
 

@@ -105,7 +105,7 @@ def test_fig7a_full_bottle_keeps_the_first_two_steps_low(lift):
     skill, b, p, truth = lift["skill"], lift["bounds"], lift["repro"], lift["full_mean"]
     target = water.lift_stiffness("full")
     goal = skills.goal_for_peak(skill, 2, target, channel=7)
-    q = skills.generalize(skill, 2, jnp.reshape(goal, (1,)), channels=[7])
+    q = skills.generalize(skill, 2, np.asarray(goal).reshape(1), channels=[7])
     x, x0 = np.asarray(q.x), np.asarray(p.x)
     assert x[b[3]:, 7].max() == pytest.approx(target, abs=1e-9)
     _unchanged(x[:, :7], x0[:, :7])  # the motion as demonstrated
@@ -124,16 +124,19 @@ def test_fig7a_full_bottle_keeps_the_first_two_steps_low(lift):
 
 def test_jit_vmap_and_grad_wrt_goal(lift):
     skill, b = lift["skill"], lift["bounds"]
-    g = skills.segment_goals(skill)[2]
+    # goals and reference math in numpy: eager jnp operations (and indexing) would each compile a program
+    g = np.asarray(skills.segment_goals(skill))[2]
     eager = skills.generalize(skill, 2, g + 0.02)
     jitted = jax.jit(lambda goal: skills.generalize(skill, 2, goal))(g + 0.02)
     np.testing.assert_allclose(jitted.x, eager.x, rtol=1e-12, atol=1e-12)
-    batch = g[None, :] + jnp.linspace(-0.05, 0.05, 3)[:, None]
+    batch = g[None, :] + np.linspace(-0.05, 0.05, 3)[:, None]
     out = jax.vmap(lambda goal: skills.generalize(skill, 2, goal))(batch)
     assert out.x.shape == (3, skill.length, 8) and out.gap.shape == (3, 4, 8)
-    np.testing.assert_allclose(out.x[2], skills.generalize(skill, 2, batch[2]).x, rtol=1e-10, atol=1e-12)
-    # vmap over the stiffness goal alone, as in Fig. 7(a)
-    ks = jax.vmap(lambda k: skills.generalize(skill, 2, k[None], channels=[7]).x[:, 7])(jnp.array([0.5, 0.6, 0.7]))
+    np.testing.assert_allclose(np.asarray(out.x)[2], skills.generalize(skill, 2, batch[2]).x, rtol=1e-10,
+                               atol=1e-12)
+    # vmap over the stiffness goal alone, as in Fig. 7(a) (under jit: the indexing joins the program)
+    ks = jax.jit(jax.vmap(lambda k: skills.generalize(skill, 2, k[None], channels=[7]).x[:, 7]))(
+        np.array([0.5, 0.6, 0.7]))
     assert ks.shape == (3, skill.length)
 
     def loss(goal):
@@ -143,15 +146,17 @@ def test_jit_vmap_and_grad_wrt_goal(lift):
     grad = jax.grad(loss)(g)
     assert np.all(np.isfinite(grad)) and np.all(np.abs(grad) > 0)
     eps = 1e-5
+    grad = np.asarray(grad)
     for c in (0, 3, 7):
-        e = jnp.zeros(8).at[c].set(eps)
-        fd = (loss(g + e) - loss(g - e)) / (2 * eps)
-        assert float(grad[c]) == pytest.approx(float(fd), rel=1e-6)
+        e = np.zeros(8)
+        e[c] = eps
+        fd = (float(loss(g + e)) - float(loss(g - e))) / (2 * eps)
+        assert float(grad[c]) == pytest.approx(fd, rel=1e-6)
     # d goal / d peak of the closed form, against finite differences
     dpk = jax.grad(lambda pk: skills.goal_for_peak(skill, 2, pk, channel=7))(0.8)
-    fd = (skills.goal_for_peak(skill, 2, 0.8 + eps, channel=7) - skills.goal_for_peak(skill, 2, 0.8 - eps,
-                                                                                      channel=7)) / (2 * eps)
-    assert float(dpk) == pytest.approx(float(fd), rel=1e-6)
+    fd = (float(skills.goal_for_peak(skill, 2, 0.8 + eps, channel=7))
+          - float(skills.goal_for_peak(skill, 2, 0.8 - eps, channel=7))) / (2 * eps)
+    assert float(dpk) == pytest.approx(fd, rel=1e-6)
 
 
 def test_small_motion_only_skill_and_start_change():
@@ -163,9 +168,10 @@ def test_small_motion_only_skill_and_start_change():
     assert skill.groups == ((0, 2),) and skill.formulations == (("park",),) * 3
     p = skills.reproduce(skill)
     assert np.abs(np.asarray(p.x) - path).max() < 5e-3
-    moved = skills.reproduce(skill, start=jnp.array([0.05, -0.05]))
-    np.testing.assert_allclose(moved.x[0], [0.05, -0.05])
-    np.testing.assert_array_equal(moved.x[b[1]:], p.x[b[1]:])  # only the first segment moves
+    moved = skills.reproduce(skill, start=np.array([0.05, -0.05]))
+    moved_x, p_x = np.asarray(moved.x), np.asarray(p.x)  # (indexing JAX arrays compiles)
+    np.testing.assert_allclose(moved_x[0], [0.05, -0.05])
+    np.testing.assert_array_equal(moved_x[b[1]:], p_x[b[1]:])  # only the first segment moves
     # the ijspeert form everywhere, where every segment's start and goal differ
     ij = skills.build(path, b, 0.01, n_stiffness=2, n_basis=20, stiffness_formulation="ijspeert", min_span=0.0)
     assert ij.formulations == (("ijspeert",),) * 3
