@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import float64
 from scipy.stats import multivariate_normal
 
 from jaxskill import hsmm as S
@@ -55,16 +56,19 @@ def test_forward_equals_brute_force(x64, k, t_max, n):
     np.testing.assert_allclose(h, want / want.sum(1, keepdims=True), rtol=1e-10)
 
 
-def _pushing(n_demos=15, seed=0):
+@pytest.fixture(scope="module")
+def pushing():
+    """15 pushing demonstrations, simulated once for the module (seconds of compiling and running each time)."""
     from jaxskill.synth.pushing import pushing_demonstrations
 
-    return pushing_demonstrations(jax.random.PRNGKey(seed), n_demos)
+    with float64():
+        return pushing_demonstrations(jax.random.PRNGKey(0), 15)
 
 
-def test_em_is_monotone_and_hsmm_gmr_reproduces_pushing(x64):
+def test_em_is_monotone_and_hsmm_gmr_reproduces_pushing(x64, pushing):
     """P([x, xd], k, F): conditioning on the reference position and velocity (both known along the path)
     resolves where a push ends; the forward variable alone, on position, lags the release."""
-    demos = _pushing()
+    demos = pushing
     # the data in numpy: eager jnp operations (and indexing) would each compile a program
     position, velocity, stiffness, force, true_stiffness, mask = (
         np.asarray(a) for a in (demos.position, demos.velocity, demos.stiffness, demos.force,
@@ -92,12 +96,16 @@ def test_em_is_monotone_and_hsmm_gmr_reproduces_pushing(x64):
     assert np.mean(true_k) < 0.10 and np.max(true_k) < 0.15, true_k
 
 
-def test_modalities_one_call_and_duration_only_forward(x64):
-    demos = _pushing(6)
-    models = S.fit_modalities(jax.random.PRNGKey(0), demos.position,
-                              {"velocity": demos.velocity, "stiffness": demos.stiffness, "force": demos.force},
-                              6, mask=demos.mask, n_iter=20)
-    out = S.reproduce_modalities(models, np.asarray(demos.position)[0])  # (indexing JAX arrays compiles)
+def test_modalities_one_call_and_duration_only_forward(x64, pushing):
+    # six of the module's demonstrations, cut in numpy to their longest (no second simulation)
+    mask = np.asarray(pushing.mask)[:6]
+    n = int(mask.sum(1).max())
+    position, velocity, stiffness, force = (np.asarray(a)[:6, :n] for a in (
+        pushing.position, pushing.velocity, pushing.stiffness, pushing.force))
+    models = S.fit_modalities(jax.random.PRNGKey(0), position,
+                              {"velocity": velocity, "stiffness": stiffness, "force": force},
+                              6, mask=mask[:, :n], n_iter=20)
+    out = S.reproduce_modalities(models, position[0])
     assert set(out) == {"velocity", "stiffness", "force"}
     _, h = S.forward(models["stiffness"], None, n_steps=50)
     h = np.asarray(h)
