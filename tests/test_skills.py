@@ -195,7 +195,7 @@ def test_bad_input_names_the_argument(lift):
         (lambda: skills.build(np.where(np.arange(n)[:, None] == 3, np.nan, mean), good, 0.01), ValueError,
          "trajectory"),
         (lambda: skills.generalize(skill, 4, np.zeros(8)), ValueError, "segment"),
-        (lambda: skills.generalize(skill, 1.0, np.zeros(8)), TypeError, "segment"),
+        (lambda: skills.generalize(skill, 1.0, np.zeros(8)), TypeError, "segment"),  # pyright: ignore[reportArgumentType]
         (lambda: skills.generalize(skill, 1, np.zeros(7)), ValueError, "goal"),
         (lambda: skills.generalize(skill, 1, np.zeros(2), channels=[7, -1]), ValueError, "channels"),
         (lambda: skills.generalize(skill, 1, np.zeros(1), channels=[8]), ValueError, "channels"),
