@@ -186,8 +186,8 @@ def build(trajectory, boundaries, dt: float, *, n_stiffness: int = 1, n_basis: i
                         float(dt))
 
 
-# traced segments: as before (dmp.fit is one program per shape either way), its value checks and
-# ijspeert's start-equals-goal warning stay with build's own min_span test
+# the fits stay traced as before (dmp.fit is one program per shape either way): dmp.fit's concrete-only
+# start-equals-goal warning stays off, build's min_span test picks the formulation instead
 _fit = eqx.filter_jit(dmp_mod.fit)
 
 
