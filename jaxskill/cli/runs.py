@@ -80,7 +80,7 @@ def _experiments(args) -> int:
 
     from jaxskill import io
 
-    out = Path(args.out)
+    out = Path(args.out).resolve()  # the scripts run from the checkout: the output stays where the user asked
     rows = []
     for script in _scripts("experiments", args.only):
         dest = out / script.stem

@@ -134,7 +134,7 @@ class PushGains(eqx.Module):
 
 
 def rollout(arm: engine.Arm, model: mjx.Model, path_uv, stiffness, force, *, scene: PushScene = PushScene(),
-            gains: PushGains = PushGains(), use_force: bool = True, q_ref=None) -> PushRollout:
+            gains: PushGains = PushGains(), use_force: bool | Float[Array, ""] = True, q_ref=None) -> PushRollout:
     """Reproduce the pushes under eq. 14-19.
 
     Args:
@@ -144,7 +144,8 @@ def rollout(arm: engine.Arm, model: mjx.Model, path_uv, stiffness, force, *, sce
         force: ``(T,)`` desired force along the push F* (N; the force the tip applies).
         scene: object parameters (a variation).
         gains: the other axes' stiffness and the damping coefficients.
-        use_force: include the feed-forward ``J^T F*`` (False = condition 2).
+        use_force: include the feed-forward ``J^T F*`` (False = condition 2); a traced 0/1 flag lets the
+            conditions share one compilation.
         q_ref: precomputed ``q*`` (:func:`jaxskill.sim.engine.ik_path`); computed when None.
     """
     path_uv = as_float_array("path_uv", path_uv)

@@ -83,23 +83,25 @@ class Variations(NamedTuple):
 
 
 class Params(eqx.Module):
-    """Unconstrained parameters: ``scale (3,)``, ``goal (3,)``, ``weights (3, N)``, ``damping ()``."""
+    """Unconstrained parameters: ``scale (3,)``, ``goal (3,)``, ``weights (3, N)``, ``damping ()``; a
+    population (the CMA-ES and grid baselines) stacks them along leading axes ``*pop``."""
 
-    scale: Float[Array, "3"]
-    goal: Float[Array, "3"]
-    weights: Float[Array, "3 N"]
-    damping: Float[Array, ""]
+    scale: Float[Array, "*pop 3"]
+    goal: Float[Array, "*pop 3"]
+    weights: Float[Array, "*pop 3 N"]
+    damping: Float[Array, "*pop"]
 
 
 class Profile(eqx.Module):
     """Constrained parameters: per-axis stiffness ``scale (3,)`` (1 = original, 2 = the paper's rule),
     ``goal (3,)`` and forcing ``weights (3, N)`` of the stiffness DMP before that scale (N/m, robot gain
-    applied; the applied goal is ``scale * goal``), and the admittance ``damping_ratio``."""
+    applied; the applied goal is ``scale * goal``), and the admittance ``damping_ratio``; a population
+    stacks them along leading axes ``*pop``."""
 
-    scale: Float[Array, "3"]
-    goal: Float[Array, "3"]
-    weights: Float[Array, "3 N"]
-    damping_ratio: Float[Array, ""]
+    scale: Float[Array, "*pop 3"]
+    goal: Float[Array, "*pop 3"]
+    weights: Float[Array, "*pop 3 N"]
+    damping_ratio: Float[Array, "*pop"]
 
 
 
