@@ -16,15 +16,19 @@ where the forcing acceleration ``A`` differs:
   and acceleration, one ridge solve through a pseudo-inverse, and its Euler (1 ms sub-steps) and RK4
   integrators, so trajectories match that package.
 
-``f(s) = s sum_i w_i psi_i(s) / sum_i psi_i(s)`` (the adaptive-skills paper eq. 13-14; Zhang et al. 2025 eq. 3 with the
-phase
-factor that makes the forcing term vanish at the goal), ``psi_i(s) = exp(-h_i (s - c_i)^2)``, centres at
-equally spaced times, widths so that neighbouring kernels overlap at 0.8. Zhang et al.'s eq. 4 divides the
-target by ``(g - x0)``, which belongs to the Ijspeert form; for the Park form the consistent target is
+``f(s) = s sum_i w_i psi_i(s) / sum_i psi_i(s)`` (the adaptive-skills paper eq. 13-14; Zhang et al. 2025
+eq. 3 with the phase factor that makes the forcing term vanish at the goal),
+``psi_i(s) = exp(-h_i (s - c_i)^2)``, centres at equally spaced times, widths so that neighbouring
+kernels overlap at 0.8. Zhang et al.'s eq. 4 divides the target by ``(g - x0)``, which belongs to the
+Ijspeert form; for the Park form the consistent target is
 ``f = (tau^2 xdd + D tau xd - K (g - x)) / K + (g - x0) s``, used here.
 
-A demonstration of motion and stiffness is one multi-channel DMP (the adaptive-skills paper eq. 18-20): channels share
-the phase, so they stay synchronized under any change of duration.
+A demonstration of motion and stiffness is one multi-channel DMP (the adaptive-skills paper eq. 18-20):
+channels share the phase, so they stay synchronized under any change of duration.
+
+Written here rather than taken from a DMP package: movement_primitives and pydmps are numpy (no ``jit``,
+``vmap`` over demonstrations or gradients through a rollout, which the tuning needs), and neither has
+the Park form; the movement_primitives formulation is reproduced and tested against that package.
 """
 
 from __future__ import annotations

@@ -7,6 +7,10 @@
 * :func:`gmr`: the conditional distribution of the output dimensions given the inputs, mean
   ``sum_k h_k (mu_o + S_oi S_ii^-1 (x - mu_i))`` and covariance by the law of total covariance
   (the multimodal HSMM paper eq. 8-10 with the GMM responsibilities as ``h``).
+
+Written here rather than using scikit-learn's ``GaussianMixture`` (numpy, no masks for padded
+demonstrations, no ``vmap`` over datasets, no gradient through GMR) or a JAX mixture library (none
+maintained offers masked EM with GMR); the EM is the textbook one and small.
 """
 
 from __future__ import annotations

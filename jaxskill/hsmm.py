@@ -19,6 +19,10 @@ transition structure over several demonstrations with masks, then reads the dura
 occupancy (run lengths of the most likely state), and removes the self-loops, as is usual for HSMMs
 learned from few demonstrations. :func:`hsmm_gmr` gives eq. 8-10; :func:`fit_modalities` trains the
 separate models ``P(x, xd)``, ``P(x, k)``, ``P(x, F)`` of the multimodal HSMM paper in one call.
+
+Written here: dynamax (the maintained JAX library for state-space models) has hidden Markov models but
+no explicit-duration semi-Markov model, and the HSMM-GMR of the paper is not in any maintained
+package; the forward variable is checked against a brute-force sum over segmentations in the tests.
 """
 
 from __future__ import annotations

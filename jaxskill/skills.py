@@ -1,9 +1,8 @@
 """Segmented skills: one DMP per segment of motion and stiffness, regulated segment by segment (the adaptive-skills
 paper).
 
-The adaptive-skills paper (Sec. II-A, II-D, III-C) segments the demonstrations into subskills, aligns them (GTW),
-averages
-the aligned profiles and encodes each segment with DMPs: a transform system for the motion and one for
+The adaptive-skills paper (Sec. II-A, II-D, III-C) segments the demonstrations into subskills, aligns them
+(GTW), averages the aligned profiles and encodes each segment with DMPs: a transform system for the motion and one for
 the stiffness, driven by one phase (eq. 18-20), "each set of the movement trajectories as well as the
 stiffness profiles is determined whether to be generalized or not according to the requirements of the
 task". Its Fig. 7(a) generalizes "the goal of the third sequence, i.e., the initial point of the fourth
@@ -192,12 +191,11 @@ _fit = eqx.filter_jit(dmp_mod.fit)
 
 
 def _gaussian_smooth(y: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian smoothing along axis 0 (s.d. ``sigma`` samples), edges reflected."""
-    half = int(np.ceil(4 * sigma))
-    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
-    kernel /= kernel.sum()
-    padded = np.pad(y, ((half, half), (0, 0)), mode="reflect")
-    return np.stack([np.convolve(padded[:, j], kernel, mode="valid") for j in range(y.shape[1])], axis=1)
+    """Gaussian smoothing along axis 0 (s.d. ``sigma`` samples, 4 s.d. of support), edges mirrored about
+    the end samples (scipy's ``mode="mirror"``)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(y, sigma, axis=0, mode="mirror", truncate=4.0)
 
 
 @eqx.filter_jit

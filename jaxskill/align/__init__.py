@@ -1,8 +1,7 @@
 """Temporal alignment of demonstrations: DTW, soft-DTW, DTW barycenters and generalized time warping.
 
-* :func:`dtw`, :func:`dtw_path`: exact dynamic time warping (the adaptive-skills paper eq. 8, ``min ||U R_x - V
-R_y||^2``
-  over the replication matrices of monotone, continuous warping paths). The accumulated cost
+* :func:`dtw`, :func:`dtw_path`: exact dynamic time warping (the adaptive-skills paper eq. 8,
+  ``min ||U R_x - V R_y||^2`` over the replication matrices of monotone, continuous warping paths). The accumulated cost
   ``R[i, j] = c(i, j) + min(R[i-1, j-1], R[i-1, j], R[i, j-1])`` is computed one anti-diagonal
   ``i + j = k`` at a time (each diagonal in one vectorized operation), so ``n + m - 1`` sequential steps
   of ``lax.scan``; the local costs of a diagonal are formed as it is reached, so only the path variant

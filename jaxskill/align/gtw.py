@@ -6,6 +6,12 @@ projection ``V_i`` (shared PCA or multiset CCA) with Gauss-Newton (Levenberg-Mar
 coarse to fine (the residuals blurred over the common axis at first). Each warp is a nonnegative
 combination of monotone ramp bases whose weights sum to one, so it is monotone with both ends fixed by
 construction; it can align to any chosen output length. One set of sequences per call (vmap over sets).
+
+Written here: GTW has no maintained implementation outside the authors' Matlab code. The few damped
+Gauss-Newton steps are inline rather than optimistix's ``LevenbergMarquardt``, because each alternation
+changes the projection (the residual function) and runs a fixed, small number of steps inside one
+``lax.scan`` with a blur schedule; a fixed-step scan keeps the program one compile and its gradient
+simple, where a solver's adaptive loop and termination would not add anything here.
 """
 
 from __future__ import annotations
