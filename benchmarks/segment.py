@@ -1,9 +1,8 @@
 """Wall time of BP-AR-HMM segmentation: ``jaxskill.segment.segment`` with C chains x S sweeps on N demos.
 
-The demonstrations are synthetic switching VAR(1) series of D = 8 channels (the adaptive-skills paper: 7 joint angles
-and a
-stiffness), five segments each from four behaviours (the first and third segments share one), generated
-here at 20 Hz, the model rate, so ``--length`` is the number of samples the sampler sees (1000 = 50 s;
+The demonstrations are synthetic switching VAR(1) series of D = 8 channels (the adaptive-skills paper: 7
+joint angles and a stiffness), five segments each from four behaviours (the first and third segments share
+one), generated here at 20 Hz, the model rate, so ``--length`` is the number of samples the sampler sees (1000 = 50 s;
 no subsampling happens). One call of ``segment`` runs preprocessing, the C vmapped chains in jitted
 chunks of ``lax.scan`` sweeps, and the Viterbi decoding of the best chain.
 

@@ -1,6 +1,5 @@
-"""The wrist-stiffness paper: wrist stiffness during a tooling task, on a simulated impedance-controlled robot wrist
-and a
-synthetic human.
+"""The wrist-stiffness paper: wrist stiffness during a tooling task, on a simulated impedance-controlled robot
+wrist and a synthetic human.
 
 Robot validation (section 2.3): the wrist is impedance controlled about the RU axis with k = 10 N m/rad,
 b = 1.9 N m s/rad and an overlaid torque T0 = 0.5 N m while the FE axis follows pi/6 sin(3t); the tool

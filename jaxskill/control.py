@@ -273,9 +273,9 @@ def joint_stiffness_matrix(jac, k) -> Float[Array, "n n"]:
 def joint_damping_matrix(jac, k, sigma) -> Float[Array, "n n"]:
     """Joint damping ``D = J^T diag(sigma sqrt(k)) J`` (the multimodal HSMM paper eq. 18-19, mapped like eq. 17).
 
-    The multimodal HSMM paper writes ``D = diag(d_i)`` with ``d_i = sigma_i sqrt(k_i)``; the ``d_i`` are task-space
-    gains
-    (one per entry of ``k``), so they are mapped to the joints through the Jacobian as the stiffness is.
+    The multimodal HSMM paper writes ``D = diag(d_i)`` with ``d_i = sigma_i sqrt(k_i)``; the ``d_i`` are
+    task-space gains (one per entry of ``k``), so they are mapped to the joints through the Jacobian as the
+    stiffness is.
 
     Args:
         jac: ``(m, n)`` Jacobian.
