@@ -15,23 +15,49 @@ def is_concrete(x) -> bool:
 
 
 def as_float_array(name: str, x, *, min_ndim: int = 0) -> jax.Array:
-    """Convert to a floating JAX array, raising TypeError/ValueError that name `name`."""
+    """Convert to a floating JAX array, raising TypeError/ValueError that name `name`.
+
+    A concrete input is checked and converted on the host (numpy), so the check compiles nothing; a tracer
+    (inside the caller's jit/vmap/grad) goes through `jnp`.
+    """
     if x is None:
         raise TypeError(f"{name} must be an array, got None.")
-    try:
-        arr = jnp.asarray(x)
-    except TypeError as err:  # strings, objects
-        raise TypeError(f"{name} must be numeric, got {type(x).__name__}.") from err
+    if type(x) in (int, float):  # a Python scalar stays weakly typed, as jnp.asarray makes it
+        return jax.device_put(float(x))
+    if isinstance(x, jax.core.Tracer):
+        arr = x
+    elif isinstance(x, jax.Array):
+        arr = x
+    else:
+        try:
+            arr = np.asarray(x)
+        except jax.errors.TracerArrayConversionError:  # a list holding tracers
+            arr = None
+        except (TypeError, ValueError) as err:  # ragged lists, objects
+            raise TypeError(f"{name} must be numeric, got {type(x).__name__}.") from err
+        if arr is None or arr.dtype == object:
+            try:
+                arr = jnp.asarray(x)
+            except TypeError as err:  # strings, objects
+                raise TypeError(f"{name} must be numeric, got {type(x).__name__}.") from err
+        elif arr.dtype.kind in "USV":
+            raise TypeError(f"{name} must be numeric, got {type(x).__name__}.")
     if not (jnp.issubdtype(arr.dtype, jnp.floating) or jnp.issubdtype(arr.dtype, jnp.integer)):
         raise TypeError(f"{name} must be a real numeric array, got dtype {arr.dtype}.")
-    if not jnp.issubdtype(arr.dtype, jnp.floating):
-        arr = arr.astype(jnp.result_type(float))
     if arr.ndim < min_ndim:
         raise ValueError(f"{name} must have at least {min_ndim} dimension(s), got shape {arr.shape}.")
+    if isinstance(arr, np.ndarray):
+        # host conversion to the default float (float32 unless x64), or the array's own float dtype
+        dtype = arr.dtype if jnp.issubdtype(arr.dtype, jnp.floating) else jnp.result_type(float)
+        return jax.device_put(arr.astype(jax.dtypes.canonicalize_dtype(dtype), copy=False))  # (jnp.asarray compiles)
+    if not jnp.issubdtype(arr.dtype, jnp.floating):
+        if is_concrete(arr):
+            return jax.device_put(np.asarray(arr).astype(jnp.result_type(float)))
+        arr = arr.astype(jnp.result_type(float))
     return arr
 
 
-def check_finite(name: str, x: jax.Array, where: jax.Array | None = None) -> jax.Array:
+def check_finite(name: str, x: jax.Array, where: jax.Array | np.ndarray | None = None) -> jax.Array:
     """Raise ValueError (concrete) or a runtime error (traced) if `x` has NaN/inf where `where` holds."""
     if is_concrete(x) and (where is None or is_concrete(where)):
         # on the host: a concrete check compiles nothing (jnp here compiled a program per shape)

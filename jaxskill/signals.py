@@ -10,10 +10,15 @@ Implements the two published sEMG pipelines and the filters they rest on:
 Conventions: a time series is ``(..., T, D)`` (time on axis -2); a 1-D array is a single channel
 ``(T,)``. Every function takes ``axis`` to override this. Filter coefficients are designed once with
 scipy (a design-time constant); the filtering itself is `lax.scan`, jit-able and differentiable.
+
+Each public function validates its inputs on the host (shapes, options, values of concrete inputs) and then
+runs one jitted kernel (``_*_kernel``), so a call compiles one program per input shapes and static options
+(axis, filter length, window); coefficients and floats that only enter arithmetic are traced arguments.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Literal, cast, overload
 
@@ -109,7 +114,15 @@ def sosfilt_zi(sos) -> jax.Array:
     Same quantity as ``scipy.signal.sosfilt_zi``: for each section the state of the transposed
     direct form II after an infinitely long constant input, scaled by the gain of the preceding sections.
     """
-    sos = _check_sos(sos)
+    return _sosfilt_zi_kernel(_check_sos(sos))
+
+
+@jax.jit
+def _sosfilt_zi_kernel(sos: jax.Array) -> jax.Array:
+    return _sosfilt_zi(sos)
+
+
+def _sosfilt_zi(sos: jax.Array) -> jax.Array:
     b, a = sos[:, :3] / sos[:, 3:4], sos[:, 3:] / sos[:, 3:4]
 
     def one(b, a):
@@ -183,20 +196,34 @@ def sosfilt(sos, x, *, axis: int | None = None, zi=None,
     sos = _check_sos(sos)
     x = as_float_array("x", x, min_ndim=1)
     ax = _time_axis(x, axis)
+    if zi is not None:
+        zi = as_float_array("zi", zi)
+        if zi.shape[:2] != (sos.shape[0], 2):
+            raise ValueError(f"zi must start with shape ({sos.shape[0]}, 2), got {zi.shape}.")
+        other = tuple(np.delete(np.asarray(x.shape), ax))
+        zshape = zi.shape + (1,) * (2 + len(other) - zi.ndim)
+        try:
+            np.broadcast_shapes(zshape, (sos.shape[0], 2) + other)
+        except ValueError:
+            raise ValueError(f"zi of shape {zi.shape} does not broadcast to the state shape "
+                             f"{(sos.shape[0], 2) + other}.") from None
+    y, zf = _sosfilt_kernel(sos, x, zi, ax=ax)
+    return (y, zf) if return_state else y
+
+
+@functools.partial(jax.jit, static_argnames=("ax",))
+def _sosfilt_kernel(sos: jax.Array, x: jax.Array, zi: jax.Array | None, *, ax: int) -> tuple[jax.Array, jax.Array]:
     xt = jnp.moveaxis(x, ax, 0)
     sos = sos.astype(xt.dtype)
     state_shape = (sos.shape[0], 2) + xt.shape[1:]
     if zi is None:
         z = jnp.zeros(state_shape, xt.dtype)
     else:
-        z = jnp.asarray(zi, xt.dtype)
-        if z.shape[:2] != (sos.shape[0], 2):
-            raise ValueError(f"zi must start with shape ({sos.shape[0]}, 2), got {z.shape}.")
+        z = zi.astype(xt.dtype)
         z = z.reshape(z.shape + (1,) * (len(state_shape) - z.ndim))
         z = jnp.broadcast_to(z, state_shape)
     y, zf = _sosfilt_time_first(sos, xt, z)
-    y = jnp.moveaxis(y, 0, ax)
-    return (y, zf) if return_state else y
+    return jnp.moveaxis(y, 0, ax), zf
 
 
 def _default_padlen(sos: np.ndarray | jax.Array) -> int:
@@ -221,15 +248,30 @@ def sosfiltfilt(sos, x, *, axis: int | None = None, padlen: int | None = None):
     sos_j = _check_sos(sos)
     x = as_float_array("x", x, min_ndim=1)
     ax = _time_axis(x, axis)
-    xt = jnp.moveaxis(x, ax, 0)
+    n = _checked_padlen(sos, padlen, x.shape[ax])
+    return _sosfiltfilt_kernel(sos_j, x, ax=ax, padlen=n)
+
+
+def _checked_padlen(sos, padlen: int | None, length: int) -> int:
     n = _default_padlen(sos) if padlen is None else int(padlen)
     if n < 0:
         raise ValueError(f"padlen must be >= 0, got {n}.")
-    if xt.shape[0] <= n:
+    if length <= n:
         raise ValueError(
             f"x must be longer than padlen = {n} samples along the time axis for sosfiltfilt, "
-            f"got {xt.shape[0]}."
+            f"got {length}."
         )
+    return n
+
+
+@functools.partial(jax.jit, static_argnames=("ax", "padlen"))
+def _sosfiltfilt_kernel(sos: jax.Array, x: jax.Array, *, ax: int, padlen: int) -> jax.Array:
+    return _sosfiltfilt(sos, x, ax, padlen)
+
+
+def _sosfiltfilt(sos_j: jax.Array, x: jax.Array, ax: int, n: int) -> jax.Array:
+    """The jnp work of :func:`sosfiltfilt` (inputs checked, ``n`` the pad length)."""
+    xt = jnp.moveaxis(x, ax, 0)
     if n > 0:
         left = 2 * xt[:1] - xt[n:0:-1]
         right = 2 * xt[-1:] - xt[-2 : -(n + 2) : -1]
@@ -237,7 +279,7 @@ def sosfiltfilt(sos, x, *, axis: int | None = None, padlen: int | None = None):
     else:
         ext = xt
     sos_j = sos_j.astype(ext.dtype)
-    zi = sosfilt_zi(sos_j)
+    zi = _sosfilt_zi(sos_j)
     zi = zi.reshape(zi.shape + (1,) * (ext.ndim - 1))
     y, _ = _sosfilt_time_first(sos_j, ext, zi * ext[:1][None])
     y = y[::-1]
@@ -271,11 +313,25 @@ def moving_average(x, window: int, *, axis: int | None = None):
     Near the ends the mean is taken over the samples that exist (no zero padding bias).
     """
     x = as_float_array("x", x, min_ndim=1)
+    ax = _check_window(x, window, axis)
+    return _moving_average_kernel(x, window=int(window), ax=ax)
+
+
+def _check_window(x: jax.Array, window: int, axis: int | None) -> int:
     if not isinstance(window, (int, np.integer)) or window < 1:
         raise ValueError(f"window must be a positive integer number of samples, got {window!r}.")
     ax = _time_axis(x, axis)
     if window > x.shape[ax]:
         raise ValueError(f"window = {window} samples exceeds the signal length {x.shape[ax]}.")
+    return ax
+
+
+@functools.partial(jax.jit, static_argnames=("window", "ax"))
+def _moving_average_kernel(x: jax.Array, *, window: int, ax: int) -> jax.Array:
+    return _moving_average(x, window, ax)
+
+
+def _moving_average(x: jax.Array, window: int, ax: int) -> jax.Array:
     dims = [1] * x.ndim
     dims[ax] = window
     left, right = (window - 1) // 2, window // 2
@@ -296,7 +352,13 @@ def moving_average(x, window: int, *, axis: int | None = None):
 def moving_rms(x, window: int, *, axis: int | None = None):
     """Centred moving root-mean-square over ``window`` samples (``sqrt`` of the moving mean of ``x**2``)."""
     x = as_float_array("x", x, min_ndim=1)
-    return jnp.sqrt(moving_average(x * x, window, axis=axis))
+    ax = _check_window(x, window, axis)
+    return _moving_rms_kernel(x, window=int(window), ax=ax)
+
+
+@functools.partial(jax.jit, static_argnames=("window", "ax"))
+def _moving_rms_kernel(x: jax.Array, *, window: int, ax: int) -> jax.Array:
+    return jnp.sqrt(_moving_average(x * x, window, ax))
 
 
 def mvic_normalize(envelope, mvic):
@@ -307,12 +369,7 @@ def mvic_normalize(envelope, mvic):
         mvic: ``(C,)`` MVIC envelope values, in the envelope's units; must be positive.
     """
     envelope = as_float_array("envelope", envelope, min_ndim=1)
-    mvic = as_float_array("mvic", mvic)
-    if mvic.ndim > 1 or (mvic.ndim == 1 and mvic.shape[0] not in (1, envelope.shape[-1])):
-        raise ValueError(f"mvic must be a scalar or have shape ({envelope.shape[-1]},), got {mvic.shape}.")
-    if is_concrete(mvic) and not bool(np.all(np.isfinite(mvic) & (np.asarray(mvic) > 0))):
-        raise ValueError(f"mvic must be positive and finite, got {np.asarray(mvic)}.")
-    return envelope / mvic
+    return envelope / _check_mvic(mvic, envelope.shape[-1])
 
 
 def minmax_normalize(x, lo=None, hi=None, *, axis: int | None = None):
@@ -323,6 +380,13 @@ def minmax_normalize(x, lo=None, hi=None, *, axis: int | None = None):
     """
     x = as_float_array("x", x, min_ndim=1)
     ax = _time_axis(x, axis)
+    lo = None if lo is None else as_float_array("lo", lo)
+    hi = None if hi is None else as_float_array("hi", hi)
+    return _minmax_kernel(x, lo, hi, ax=ax)
+
+
+@functools.partial(jax.jit, static_argnames=("ax",))
+def _minmax_kernel(x: jax.Array, lo: jax.Array | None, hi: jax.Array | None, *, ax: int) -> jax.Array:
     lo = jnp.min(x, axis=ax, keepdims=True) if lo is None else jnp.asarray(lo, x.dtype)
     hi = jnp.max(x, axis=ax, keepdims=True) if hi is None else jnp.asarray(hi, x.dtype)
     span = hi - lo
@@ -344,7 +408,15 @@ def cocontraction(p_agonist, p_antagonist):
 def detrend(x, *, axis: int | None = None):
     """Remove the least-squares straight line along time (linear detrending)."""
     x = as_float_array("x", x, min_ndim=1)
-    ax = _time_axis(x, axis)
+    return _detrend_kernel(x, ax=_time_axis(x, axis))
+
+
+@functools.partial(jax.jit, static_argnames=("ax",))
+def _detrend_kernel(x: jax.Array, *, ax: int) -> jax.Array:
+    return _detrend(x, ax)
+
+
+def _detrend(x: jax.Array, ax: int) -> jax.Array:
     xt = jnp.moveaxis(x, ax, 0)
     n = xt.shape[0]
     t = jnp.linspace(-1.0, 1.0, n, dtype=xt.dtype)
@@ -412,13 +484,21 @@ def savgol(x, window_length: int, polyorder: int, deriv: int = 0, delta: float =
     _check_savgol(window_length, polyorder, deriv)
     check_positive("delta", delta)
     ax = _time_axis(x, axis)
-    xt = jnp.moveaxis(x, ax, 0)
-    n, w, half = xt.shape[0], window_length, window_length // 2
+    n, w = x.shape[ax], window_length
     if n < w:
         raise ValueError(f"x has {n} samples along time, fewer than window_length = {w}.")
-    h = jnp.asarray(savgol_coeffs(w, polyorder, deriv, delta), xt.dtype)
+    # the weights depend on delta: computed here (numpy) and traced, so a new delta does not recompile
+    h = np.asarray(savgol_coeffs(w, polyorder, deriv, delta), x.dtype)
+    edge = np.asarray(_savgol_edge_matrix(w, polyorder, deriv, delta), x.dtype)
+    return _savgol_kernel(x, h, edge, ax=ax)
+
+
+@functools.partial(jax.jit, static_argnames=("ax",))
+def _savgol_kernel(x: jax.Array, h: jax.Array, edge: jax.Array, *, ax: int) -> jax.Array:
+    xt = jnp.moveaxis(x, ax, 0)
+    n, w = xt.shape[0], h.shape[0]
+    half = w // 2
     core = sum(h[j] * xt[j : n - w + 1 + j] for j in range(w))
-    edge = jnp.asarray(_savgol_edge_matrix(w, polyorder, deriv, delta), xt.dtype)
     head = jnp.tensordot(edge[:half], xt[:w], axes=(1, 0))
     tail = jnp.tensordot(edge[w - half :], xt[n - w :], axes=(1, 0))
     y = jnp.concatenate([head, core, tail], axis=0)
@@ -444,6 +524,17 @@ def interpolate(t_new, t, x, *, axis: int | None = None):
         raise ValueError("t must hold at least two samples to interpolate.")
     if is_concrete(t) and not bool(np.all(np.diff(np.asarray(t)) > 0)):
         raise ValueError("t must be strictly increasing (found a repeated or backward time stamp).")
+    if t_new.ndim != 1:
+        raise ValueError(f"t_new must be 1-D, got shape {t_new.shape}.")
+    return _interpolate_kernel(t_new, t, x, ax=ax)
+
+
+@functools.partial(jax.jit, static_argnames=("ax",))
+def _interpolate_kernel(t_new: jax.Array, t: jax.Array, x: jax.Array, *, ax: int) -> jax.Array:
+    return _interpolate(t_new, t, x, ax)
+
+
+def _interpolate(t_new: jax.Array, t: jax.Array, x: jax.Array, ax: int) -> jax.Array:
     xt = jnp.moveaxis(x, ax, 0)
     flat = xt.reshape(xt.shape[0], -1)
     out = jax.vmap(lambda col: jnp.interp(t_new, t, col, left=jnp.nan, right=jnp.nan), 1, 1)(flat)
@@ -462,13 +553,25 @@ def resample(x, fs_in: float, fs_out: float, *, axis: int | None = None, antiali
     x = as_float_array("x", x, min_ndim=1)
     ax = _time_axis(x, axis)
     n = x.shape[ax]
+    if n < 2:
+        raise ValueError("x must hold at least two samples along time to resample.")
+    sos, padlen = None, 0
     if antialias and fs_out < fs_in:
-        x = sosfiltfilt(butter(8, 0.4 * fs_out, fs_in), x, axis=ax)
-    t = jnp.arange(n, dtype=x.dtype) / fs_in
+        sos = butter(8, 0.4 * fs_out, fs_in)
+        padlen = _checked_padlen(sos, None, n)
     n_out = int(math.floor((n - 1) / fs_in * fs_out + 1e-9)) + 1
+    return _resample_kernel(x, sos, fs_in, fs_out, ax=ax, padlen=padlen, n_out=n_out)
+
+
+@functools.partial(jax.jit, static_argnames=("ax", "padlen", "n_out"))
+def _resample_kernel(x: jax.Array, sos: jax.Array | None, fs_in, fs_out, *, ax: int, padlen: int,
+                     n_out: int) -> jax.Array:
+    if sos is not None:
+        x = _sosfiltfilt(sos.astype(x.dtype), x, ax, padlen)
+    t = jnp.arange(x.shape[ax], dtype=x.dtype) / fs_in
     # in float32, k / fs_out can land an ulp past (n - 1) / fs_in, which interpolate would mark NaN
     t_new = jnp.minimum(jnp.arange(n_out, dtype=x.dtype) / fs_out, t[-1])
-    return interpolate(t_new, t, x, axis=ax)
+    return _interpolate(t_new, t, x, ax)
 
 
 # --------------------------------------------------------------------------- published pipelines
@@ -512,40 +615,94 @@ def emg_envelope(emg, fs: float, *, pipeline: str = "srivastava2025", mvic=None,
     check_positive("fs", fs)
     emg = as_float_array("emg", emg, min_ndim=2)
     ax = _time_axis(emg, axis)
-    emg = jnp.moveaxis(emg, ax, -2)
+    n = emg.shape[ax]
     if pipeline == "zhang2025":
-        env = _zhang_raw_envelope(emg, fs, mains)
+        notch_sos, band_sos, window, pads = _zhang_design(fs, mains, n)
         if mvic is None and rest is None:
-            return minmax_normalize(env, axis=-1)
+            return _zhang_kernel(emg, notch_sos, band_sos, None, None, ax=ax, window=window, pads=pads)
         if mvic is None or rest is None:
             raise ValueError("pipeline 'zhang2025' needs both rest and mvic levels, or neither.")
-        rest, mvic = jnp.asarray(rest, env.dtype), jnp.asarray(mvic, env.dtype)
+        rest, mvic = as_float_array("rest", rest), as_float_array("mvic", mvic)
         if is_concrete(rest) and is_concrete(mvic) and not bool(np.all(np.asarray(mvic) > np.asarray(rest))):
             raise ValueError(f"mvic ({np.asarray(mvic)}) must exceed rest ({np.asarray(rest)}).")
-        power = jnp.maximum(env**2 - rest[..., None] ** 2, 0.0)
-        return jnp.sqrt(power / (mvic**2 - rest**2)[..., None])
+        return _zhang_kernel(emg, notch_sos, band_sos, rest, mvic, ax=ax, window=window, pads=pads)
     high = min(450.0, 0.45 * fs)
-    filtered = sosfiltfilt(butter(4, (20.0, high), fs, "bandpass"), emg, axis=-2)
-    env = moving_rms(filtered, _window_samples("rms window", 0.05, fs), axis=-2)
+    sos = butter(4, (20.0, high), fs, "bandpass")
+    padlen = _checked_padlen(sos, None, n)
+    window = _window_samples("rms window", 0.05, fs)
+    if window > n:
+        raise ValueError(f"window = {window} samples exceeds the signal length {n}.")
     if mvic is not None:
-        env = mvic_normalize(env, mvic)
-    return env
+        mvic = _check_mvic(mvic, emg.shape[-1] if ax != emg.ndim - 1 else emg.shape[-2])
+    return _srivastava_kernel(emg, sos, mvic, ax=ax, window=window, padlen=padlen)
 
 
-def _zhang_raw_envelope(emg: jax.Array, fs: float, mains: float | None) -> jax.Array:
+@functools.partial(jax.jit, static_argnames=("ax", "window", "padlen"))
+def _srivastava_kernel(emg: jax.Array, sos: jax.Array, mvic: jax.Array | None, *, ax: int, window: int,
+                       padlen: int) -> jax.Array:
+    emg = jnp.moveaxis(emg, ax, -2)
+    filtered = _sosfiltfilt(sos.astype(emg.dtype), emg, emg.ndim - 2, padlen)
+    env = jnp.sqrt(_moving_average(filtered * filtered, window, emg.ndim - 2))
+    return env if mvic is None else env / mvic
+
+
+def _zhang_design(fs: float, mains: float | None, n: int):
+    """Host-side design of the ``"zhang2025"`` steps 2-5: notch (or None), band-pass, window, pad lengths."""
+    notch_sos = notch(mains, fs) if mains is not None and mains < fs / 2 else None
+    band_sos = butter(4, (30.0, 100.0), fs, "bandpass")
+    pads = (0 if notch_sos is None else _checked_padlen(notch_sos, None, n), _checked_padlen(band_sos, None, n))
+    window = _window_samples("moving-average window", 0.1, fs)
+    if window > n:
+        raise ValueError(f"window = {window} samples exceeds the signal length {n}.")
+    return notch_sos, band_sos, window, pads
+
+
+@functools.partial(jax.jit, static_argnames=("ax", "window", "pads"))
+def _zhang_kernel(emg: jax.Array, notch_sos: jax.Array | None, band_sos: jax.Array, rest: jax.Array | None,
+                  mvic: jax.Array | None, *, ax: int, window: int, pads: tuple[int, int]) -> jax.Array:
+    env = _zhang_raw_envelope(jnp.moveaxis(emg, ax, -2), notch_sos, band_sos, window, pads)
+    if rest is None or mvic is None:
+        x = env  # [0, 1] between the signal's own min and max over time
+        lo, hi = jnp.min(x, axis=-1, keepdims=True), jnp.max(x, axis=-1, keepdims=True)
+        span = hi - lo
+        return (x - lo) / jnp.where(span > 0, span, jnp.ones_like(span))
+    rest, mvic = rest.astype(env.dtype), mvic.astype(env.dtype)
+    power = jnp.maximum(env**2 - rest[..., None] ** 2, 0.0)
+    return jnp.sqrt(power / (mvic**2 - rest**2)[..., None])
+
+
+def _zhang_raw_envelope(emg: jax.Array, notch_sos, band_sos, window: int, pads: tuple[int, int]) -> jax.Array:
+    """Steps 1-5 of ``"zhang2025"`` on ``(..., T, C)`` (jnp work; designs from :func:`_zhang_design`)."""
     x = jnp.mean(emg, axis=-1)
-    x = detrend(x, axis=-1)
-    if mains is not None and mains < fs / 2:
-        x = sosfiltfilt(notch(mains, fs), x, axis=-1)
-    x = sosfiltfilt(butter(4, (30.0, 100.0), fs, "bandpass"), x, axis=-1)
-    x = rectify(x)
-    return moving_average(x, _window_samples("moving-average window", 0.1, fs), axis=-1)
+    ax = x.ndim - 1
+    x = _detrend(x, ax)
+    if notch_sos is not None:
+        x = _sosfiltfilt(notch_sos.astype(x.dtype), x, ax, pads[0])
+    x = _sosfiltfilt(band_sos.astype(x.dtype), x, ax, pads[1])
+    x = jnp.abs(x)
+    return _moving_average(x, window, ax)
+
+
+def _check_mvic(mvic, n_channels: int) -> jax.Array:
+    mvic = as_float_array("mvic", mvic)
+    if mvic.ndim > 1 or (mvic.ndim == 1 and mvic.shape[0] not in (1, n_channels)):
+        raise ValueError(f"mvic must be a scalar or have shape ({n_channels},), got {mvic.shape}.")
+    if is_concrete(mvic) and not bool(np.all(np.isfinite(mvic) & (np.asarray(mvic) > 0))):
+        raise ValueError(f"mvic must be positive and finite, got {np.asarray(mvic)}.")
+    return mvic
 
 
 def emg_envelope_levels(emg, fs: float, *, mains: float | None = 50.0, axis: int | None = None):
     """Mean un-normalized ``"zhang2025"`` envelope of a reference recording (rest or MVIC), ``(...)``."""
+    check_positive("fs", fs)
     emg = as_float_array("emg", emg, min_ndim=2)
     ax = _time_axis(emg, axis)
-    env = _zhang_raw_envelope(jnp.moveaxis(emg, ax, -2), fs, mains)
-    return jnp.mean(env, axis=-1)
+    notch_sos, band_sos, window, pads = _zhang_design(fs, mains, emg.shape[ax])
+    return _zhang_levels_kernel(emg, notch_sos, band_sos, ax=ax, window=window, pads=pads)
+
+
+@functools.partial(jax.jit, static_argnames=("ax", "window", "pads"))
+def _zhang_levels_kernel(emg: jax.Array, notch_sos: jax.Array | None, band_sos: jax.Array, *, ax: int,
+                         window: int, pads: tuple[int, int]) -> jax.Array:
+    return jnp.mean(_zhang_raw_envelope(jnp.moveaxis(emg, ax, -2), notch_sos, band_sos, window, pads), axis=-1)
 
