@@ -5,12 +5,18 @@ normal equations ``G b = X^T W y`` of the unit-scaled columns, solved by a Chole
 the (at most 4) parameters, with ``r2``, the variance accounted for, the condition number ``sqrt(||G||_F
 ||G^-1||_F)`` and a flag for windows that cannot be solved (:class:`ImpedanceFit`). :func:`qc_gates` applies
 Srivastava's quality gates: a well-posed fit, positive parameters, peak force >= 0.8 N, peak displacement >= 2 mm.
+
+Both check their inputs on the host and run one jitted kernel (one compile per shapes, model and options).
 """
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from .._checks import as_float_array, check_choice, check_finite, check_positive, is_concrete
@@ -20,7 +26,7 @@ __all__ = ["ImpedanceFit", "fit_impedance", "qc_gates"]
 _MODELS = {"mbk": ("M", "B", "K"), "bk": ("B", "K"), "k": ("K",)}
 
 
-def _wls(cols, y, w, max_cond):
+def _wls(cols, y, w, floor, max_cond):
     """Batched weighted least squares with regressor columns ``cols`` (``p <= 4`` arrays ``(..., T)``).
 
     ``y`` is ``(..., T)``; ``w`` ``(..., T)`` weights, or None for all ones. Columns are scaled to unit
@@ -29,8 +35,8 @@ def _wls(cols, y, w, max_cond):
     (on CPU this is an order of magnitude faster than stacking the regressors and calling a batched
     matmul/LAPACK routine per window). A pivot below ``1 / max_cond^2`` (or ~100 eps) marks the window
     rank deficient; the pivot is floored so the returned parameters stay finite and the window is
-    flagged. ``cond`` is the Frobenius condition number of the scaled regressors,
-    ``sqrt(||G||_F ||G^-1||_F)``, within a factor ``sqrt(p)`` of the 2-norm one.
+    flagged (``floor`` is that threshold, from the caller). ``cond`` is the Frobenius condition number of
+    the scaled regressors, ``sqrt(||G||_F ||G^-1||_F)``, within a factor ``sqrt(p)`` of the 2-norm one.
     """
     p = len(cols)
     dtype = y.dtype
@@ -44,7 +50,6 @@ def _wls(cols, y, w, max_cond):
         for j in range(i):
             G[i, j] = G[j, i] = wsum(cols[i] * cols[j]) / (scale[i] * scale[j])
     rhs = [wsum(cols[i] * y) / scale[i] for i in range(p)]
-    floor = max(1.0 / max_cond**2, 100 * float(jnp.finfo(dtype).eps))
     L: dict[tuple[int, int], Array] = {}  # lower triangular
     ok = jnp.ones(y.shape[:-1], bool)
     for j in range(p):
@@ -156,24 +161,43 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
                 check_finite(name, arrays[name])
         else:  # under jit: one pass (NaN and inf survive the sum); the message names all candidates
             check_finite("force/acc/vel/disp", sum((arrays[name] for name in used), arrays["force"]))
+        keep = None
+    else:
+        try:
+            if is_concrete(mask):
+                keep = np.broadcast_to(np.asarray(mask), shape).astype(bool)
+            else:
+                keep = jnp.broadcast_to(jnp.asarray(mask), shape).astype(bool)
+        except ValueError:
+            raise ValueError(f"mask must have (or broadcast to) the shape of force {shape}, "
+                             f"got {np.shape(mask)}.") from None
+        for name in ["force"] + used:
+            check_finite(name, arrays[name], keep)
+    floor = max(1.0 / max_cond**2, 100 * float(jnp.finfo(dtype).eps))
+    return _fit_kernel(arrays["force"], arrays["acc"], arrays["vel"], arrays["disp"], keep, floor, max_cond,
+                       model=model, fit_offset=bool(fit_offset))
+
+
+@functools.partial(jax.jit, static_argnames=("model", "fit_offset"))
+def _fit_kernel(force, acc, vel, disp, keep, floor, max_cond, *, model: str, fit_offset: bool) -> ImpedanceFit:
+    """The jnp work of :func:`fit_impedance` (inputs checked; ``keep`` the broadcast mask or None)."""
+    arrays = {"force": force, "acc": acc, "vel": vel, "disp": disp}
+    shape = force.shape
+    dtype = jnp.result_type(*arrays.values())
+    cols = {"M": "acc", "B": "vel", "K": "disp"}
+    used = [cols[p] for p in _MODELS[model]]
+    if keep is None:
         X = [arrays[c].astype(dtype) for c in used]
         y = arrays["force"].astype(dtype)
         w = None
     else:
-        try:
-            keep = jnp.broadcast_to(jnp.asarray(mask), shape).astype(bool)
-        except ValueError:
-            raise ValueError(f"mask must have (or broadcast to) the shape of force {shape}, "
-                             f"got {jnp.shape(mask)}.") from None
-        for name in ["force"] + used:
-            check_finite(name, arrays[name], keep)
         # Masked-out samples may hold NaN (padding, gaps): zero them so they cannot leak.
         X = [jnp.where(keep, arrays[c], 0.0).astype(dtype) for c in used]
         y = jnp.where(keep, arrays["force"], 0.0).astype(dtype)
         w = keep.astype(dtype)
     if fit_offset:
         X.append(jnp.ones(shape, dtype) if w is None else w)
-    beta, r2, vaf, cond, n, ok = _wls(X, y, w, max_cond)
+    beta, r2, vaf, cond, n, ok = _wls(X, y, w, floor, max_cond)
     zero = jnp.zeros(shape[:-1], dtype)
     params = {p: beta[..., i] for i, p in enumerate(_MODELS[model])}
     return ImpedanceFit(
@@ -193,7 +217,14 @@ def qc_gates(fit: ImpedanceFit, force, disp, *, model: str = "mbk", mask=None,
     check_choice("model", model, set(_MODELS))
     force = as_float_array("force", force, min_ndim=1)
     disp = as_float_array("disp", disp, min_ndim=1)
-    keep = jnp.ones(force.shape, bool) if mask is None else jnp.asarray(mask, bool)
+    if mask is not None:
+        mask = np.asarray(mask, bool) if is_concrete(mask) else jnp.asarray(mask, bool)
+    return _qc_kernel(fit, force, disp, mask, min_peak_force, min_peak_disp, model=model)
+
+
+@functools.partial(jax.jit, static_argnames=("model",))
+def _qc_kernel(fit: ImpedanceFit, force, disp, mask, min_peak_force, min_peak_disp, *, model: str):
+    keep = jnp.ones(force.shape, bool) if mask is None else mask
     peak_f = jnp.max(jnp.where(keep, jnp.abs(force), 0.0), axis=-1)
     peak_e = jnp.max(jnp.where(keep, jnp.abs(disp), 0.0), axis=-1)
     positive = jnp.ones(fit.K.shape, bool)
