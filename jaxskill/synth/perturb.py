@@ -7,11 +7,14 @@
 * :func:`force_pulse_schedule`: Srivastava 2025 section II-A.2, rectangular force steps of 8 N for 80 ms along
   a random signed axis, at least 4 s apart, spaced at random so the subject cannot anticipate them.
 
-Schedules are pure functions of a PRNG key with static sizes, so they vmap over subjects and trials.
+Schedules are pure functions of a PRNG key with static sizes, so they vmap over subjects and trials. Each
+function checks its options on the host and runs one jitted kernel: sizes (samples, slots) are static, the
+floats (rate, durations, amplitudes) traced.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import equinox as eqx
@@ -49,6 +52,15 @@ class Schedule(eqx.Module):
 
 def sin2_profile(t, amplitude: float, active: float, y0: float = 0.0):
     """Zhang et al. 2025 eq. 11 on ``0 <= t <= active``, zero outside: ``y0 + (A - y0) sin^2(pi t / active)``."""
+    return _sin2_profile_kernel(t, amplitude, active, y0)
+
+
+@jax.jit
+def _sin2_profile_kernel(t, amplitude, active, y0):
+    return _sin2_profile(t, amplitude, active, y0)
+
+
+def _sin2_profile(t, amplitude, active, y0):
     inside = (t >= 0) & (t <= active)
     return jnp.where(inside, y0 + (amplitude - y0) * jnp.sin(jnp.pi * t / active) ** 2, 0.0)
 
@@ -63,6 +75,15 @@ def random_directions(key, n: int, *, balanced: bool = True, axes=(0, 1, 2)):
     axes = tuple(int(a) for a in axes)
     if not axes or len(set(axes)) != len(axes) or not set(axes) <= {0, 1, 2}:
         raise ValueError(f"axes must be distinct values from (0, 1, 2), got {axes}.")
+    return _random_directions_kernel(key, n=int(n), balanced=bool(balanced), axes=axes)
+
+
+@functools.partial(jax.jit, static_argnames=("n", "balanced", "axes"))
+def _random_directions_kernel(key, *, n: int, balanced: bool, axes: tuple[int, ...]):
+    return _random_directions(key, n, balanced, axes)
+
+
+def _random_directions(key, n: int, balanced: bool, axes: tuple[int, ...]):
     n_dir = 2 * len(axes)
     if balanced:
         blocks = math.ceil(n / n_dir)
@@ -98,15 +119,23 @@ def sin2_schedule(key, duration: float, fs: float = 1000.0, *, period: float = 1
     n_cycles = int(math.floor(duration / period + 1e-9))
     if n_cycles < 1:
         raise ValueError(f"duration {duration} s holds no full perturbation cycle of {period} s.")
-    axis, sign = random_directions(key, n_cycles, balanced=balanced)
+    # n_cycles * period on the host (float64, as before the kernel): the end of the last cycle
+    signal, onset, axis, sign, valid = _sin2_kernel(key, fs, period, active, amplitude, n_cycles * period,
+                                                    n_samples=n_samples, n_cycles=n_cycles, balanced=bool(balanced))
+    return Schedule(signal, onset, axis, sign, valid, float(fs), "position")
+
+
+@functools.partial(jax.jit, static_argnames=("n_samples", "n_cycles", "balanced"))
+def _sin2_kernel(key, fs, period, active, amplitude, end, *, n_samples: int, n_cycles: int, balanced: bool):
+    axis, sign = _random_directions(key, n_cycles, balanced, (0, 1, 2))
     t = jnp.arange(n_samples) / fs
     cycle = jnp.clip(jnp.floor(t / period).astype(jnp.int32), 0, n_cycles - 1)
     in_cycle = t - cycle * period
-    mag = sin2_profile(in_cycle, amplitude, active) * (t < n_cycles * period)
+    mag = _sin2_profile(in_cycle, amplitude, active, 0.0) * (t < end)
     direction = jax.nn.one_hot(axis, 3) * sign[:, None]
     signal = mag[:, None] * direction[cycle]
     onset = jnp.round(jnp.arange(n_cycles) * period * fs).astype(jnp.int32)
-    return Schedule(signal, onset, axis, sign, jnp.ones(n_cycles, bool), float(fs), "position")
+    return signal, onset, axis, sign, jnp.ones(n_cycles, bool)
 
 
 def force_pulse_schedule(key, duration: float, fs: float = 1000.0, *, magnitude: float = 8.0,
@@ -133,15 +162,27 @@ def force_pulse_schedule(key, duration: float, fs: float = 1000.0, *, magnitude:
         if int(max_pulses) < 1:
             raise ValueError(f"max_pulses must be a positive integer, got {max_pulses!r}.")
         n_slots = min(n_slots, int(max_pulses))
+    axes = tuple(int(a) for a in axes)
+    if not axes or len(set(axes)) != len(axes) or not set(axes) <= {0, 1, 2}:
+        raise ValueError(f"axes must be distinct values from (0, 1, 2), got {axes}.")
+    n_width = max(1, int(round(width * fs)))
+    signal, onset, axis, sign, valid = _pulse_kernel(
+        key, fs, magnitude, min_gap, jitter, lead_in, n_samples=n_samples, n_slots=n_slots, n_width=n_width,
+        balanced=bool(balanced), axes=axes)
+    return Schedule(signal, onset, axis, sign, valid, float(fs), "force")
+
+
+@functools.partial(jax.jit, static_argnames=("n_samples", "n_slots", "n_width", "balanced", "axes"))
+def _pulse_kernel(key, fs, magnitude, min_gap, jitter, lead_in, *, n_samples: int, n_slots: int, n_width: int,
+                  balanced: bool, axes: tuple[int, ...]):
     k_dir, k_gap = jax.random.split(key)
-    axis, sign = random_directions(k_dir, n_slots, balanced=balanced, axes=axes)
+    axis, sign = _random_directions(k_dir, n_slots, balanced, axes)
     gaps = min_gap + jitter * jax.random.uniform(k_gap, (n_slots,))
     onset_s = lead_in + jnp.cumsum(gaps) - min_gap
     onset = jnp.round(onset_s * fs).astype(jnp.int32)
-    n_width = max(1, int(round(width * fs)))
     valid = onset + n_width <= n_samples
     idx = jnp.arange(n_samples)
     active = (idx[None, :] >= onset[:, None]) & (idx[None, :] < onset[:, None] + n_width) & valid[:, None]
     direction = jax.nn.one_hot(axis, 3) * (sign * magnitude)[:, None]
     signal = jnp.einsum("nt,nd->td", active.astype(direction.dtype), direction)
-    return Schedule(signal, onset, axis, sign, valid, float(fs), "force")
+    return signal, onset, axis, sign, valid
