@@ -16,6 +16,9 @@ magnitudes and trends of Zhang et al. 2025 Table 1 (X and Y above Z, K about lin
 activation), and its diagonal M, D, K over six static poses lie inside Srivastava 2025 Appendix B's ranges.
 
 Coordinates: shoulder at the origin, x forward, y to the subject's left, z up; a right arm.
+
+The public functions check their inputs on the host and run one jitted kernel (``eqx.filter_jit``: the
+:class:`HumanArm` fields and scalar levels are traced, so a new subject or level does not recompile).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import scipy.signal as sps
 from jaxtyping import Array, Float
 
 from .. import signals
+from .._checks import as_float_array
 
 __all__ = [
     "HumanArm",
@@ -185,7 +189,11 @@ def sample_population(key, n: int, n_channels: int = _N_CHANNELS) -> HumanArm:
     """
     if not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}.")
+    return _population_kernel(key, n=int(n), n_channels=int(n_channels))
 
+
+@functools.partial(jax.jit, static_argnames=("n", "n_channels"))
+def _population_kernel(key, *, n: int, n_channels: int) -> HumanArm:
     def one(k):
         ks = jax.random.split(k, 12)
         height = jnp.clip(_HEIGHT[0] + _HEIGHT[1] * jax.random.normal(ks[0]), 1.5, 2.0)
@@ -240,12 +248,33 @@ def _frames(arm: HumanArm, q):
 
 def forward_kinematics(arm: HumanArm, q) -> Float[Array, "3"]:
     """Grip-point position relative to the shoulder (m) for joint angles ``q`` ``(5,)`` (rad)."""
+    return _forward_kinematics_kernel(arm, _posture(q))
+
+
+def _posture(q):
+    q = as_float_array("q", q)
+    if q.shape != (5,):
+        raise ValueError(f"q must have shape (5,), got {q.shape}.")
+    return q
+
+
+def _forward_kinematics(arm: HumanArm, q):
     return _frames(arm, q)[2]
+
+
+_forward_kinematics_kernel = eqx.filter_jit(_forward_kinematics)
 
 
 def arm_jacobian(arm: HumanArm, q) -> Float[Array, "3 5"]:
     """Translational Jacobian of the grip point, ``(3, 5)`` in m/rad."""
-    return jax.jacfwd(forward_kinematics, argnums=1)(arm, q)
+    return _arm_jacobian_kernel(arm, _posture(q))
+
+
+def _arm_jacobian(arm: HumanArm, q):
+    return jax.jacfwd(_forward_kinematics, argnums=1)(arm, q)
+
+
+_arm_jacobian_kernel = eqx.filter_jit(_arm_jacobian)
 
 
 def _angular_jacobian(rot_fn, q):
@@ -258,6 +287,10 @@ def _angular_jacobian(rot_fn, q):
 
 def joint_inertia(arm: HumanArm, q) -> Float[Array, "5 5"]:
     """Joint-space inertia ``M_q = sum_i m_i Jv_i^T Jv_i + Jw_i^T R_i I_i R_i^T Jw_i`` (kg m^2)."""
+    return _joint_inertia_kernel(arm, _posture(q))
+
+
+def _joint_inertia(arm: HumanArm, q):
     masses = (arm.upper_arm_mass, arm.forearm_mass, arm.hand_mass)
     lengths = (arm.upper_arm_length, arm.forearm_length, arm.hand_length)
     gyration = (0.322, 0.303, 0.297)  # radius of gyration about the centre of mass / length (Winter)
@@ -273,6 +306,9 @@ def joint_inertia(arm: HumanArm, q) -> Float[Array, "5 5"]:
     return mq
 
 
+_joint_inertia_kernel = eqx.filter_jit(_joint_inertia)
+
+
 def _coupled(diag, coupling):
     """Diagonal joint matrix plus the shoulder-flexion/elbow term of the bi-articular muscles."""
     off = coupling * jnp.sqrt(diag[0] * diag[3])
@@ -281,12 +317,24 @@ def _coupled(diag, coupling):
 
 def joint_stiffness(arm: HumanArm, cocontraction) -> Float[Array, "5 5"]:
     """``K_q(c) = K_rest + c K_gain`` with the bi-articular coupling, N m/rad."""
-    return _coupled(arm.k_rest + cocontraction * arm.k_gain, arm.coupling)
+    return _joint_stiffness_kernel(arm, as_float_array("cocontraction", cocontraction))
 
 
 def joint_damping(arm: HumanArm, cocontraction) -> Float[Array, "5 5"]:
     """``B_q(c) = B_rest + c B_gain`` with the bi-articular coupling, N m s/rad."""
+    return _joint_damping_kernel(arm, as_float_array("cocontraction", cocontraction))
+
+
+def _joint_stiffness(arm: HumanArm, cocontraction):
+    return _coupled(arm.k_rest + cocontraction * arm.k_gain, arm.coupling)
+
+
+def _joint_damping(arm: HumanArm, cocontraction):
     return _coupled(arm.b_rest + cocontraction * arm.b_gain, arm.coupling)
+
+
+_joint_stiffness_kernel = eqx.filter_jit(_joint_stiffness)
+_joint_damping_kernel = eqx.filter_jit(_joint_damping)
 
 
 def _map_to_endpoint(jac, joint_matrix):
@@ -308,21 +356,26 @@ def endpoint_impedance(arm: HumanArm, q, cocontraction) -> Impedance:
     Returns:
         :class:`Impedance` with ``M`` (kg), ``B`` (N s/m), ``K`` (N/m), each ``(3, 3)``.
     """
-    q = jnp.asarray(q)
-    if q.shape != (5,):
-        raise ValueError(f"q must have shape (5,), got {q.shape}.")
-    if jnp.ndim(cocontraction) != 0:
-        raise ValueError(f"cocontraction must be a scalar, got shape {jnp.shape(cocontraction)}.")
+    q = _posture(q)
+    if np.ndim(cocontraction) != 0:
+        raise ValueError(f"cocontraction must be a scalar, got shape {np.shape(cocontraction)}.")
     if arm.k_rest.ndim != 1:
         raise ValueError(
             f"arm holds a batch (k_rest shape {arm.k_rest.shape}); vmap endpoint_impedance over it."
         )
-    jac = arm_jacobian(arm, q)
+    return _endpoint_impedance_kernel(arm, q, as_float_array("cocontraction", cocontraction))
+
+
+def _endpoint_impedance(arm: HumanArm, q, cocontraction) -> Impedance:
+    jac = _arm_jacobian(arm, q)
     return Impedance(
-        M=_map_to_endpoint(jac, joint_inertia(arm, q)),
-        B=_map_to_endpoint(jac, joint_damping(arm, cocontraction)),
-        K=_map_to_endpoint(jac, joint_stiffness(arm, cocontraction)),
+        M=_map_to_endpoint(jac, _joint_inertia(arm, q)),
+        B=_map_to_endpoint(jac, _joint_damping(arm, cocontraction)),
+        K=_map_to_endpoint(jac, _joint_stiffness(arm, cocontraction)),
     )
+
+
+_endpoint_impedance_kernel = eqx.filter_jit(_endpoint_impedance)
 
 
 def impedance_slope(arm: HumanArm, q, cocontraction) -> Impedance:
@@ -332,8 +385,11 @@ def impedance_slope(arm: HumanArm, q, cocontraction) -> Impedance:
     Used instead of ``jax.jacfwd`` of :func:`endpoint_impedance`: vmapped over thousands of postures, that
     derivative's batched LAPACK calls were seen to hang XLA:CPU (jaxlib 0.10.2) now and then.
     """
-    q = jnp.asarray(q)
-    jac = arm_jacobian(arm, q)
+    return _impedance_slope_kernel(arm, _posture(q), as_float_array("cocontraction", cocontraction))
+
+
+def _impedance_slope(arm: HumanArm, q, cocontraction) -> Impedance:
+    jac = _arm_jacobian(arm, q)
 
     def slope(x_of_c):
         x = x_of_c(cocontraction)
@@ -344,7 +400,10 @@ def impedance_slope(arm: HumanArm, q, cocontraction) -> Impedance:
         return 0.5 * (d + d.T)
 
     zero = jnp.zeros((3, 3), jac.dtype)
-    return Impedance(M=zero, B=slope(lambda c: joint_damping(arm, c)), K=slope(lambda c: joint_stiffness(arm, c)))
+    return Impedance(M=zero, B=slope(lambda c: _joint_damping(arm, c)), K=slope(lambda c: _joint_stiffness(arm, c)))
+
+
+_impedance_slope_kernel = eqx.filter_jit(_impedance_slope)
 
 
 def directional_impedance(imp: Impedance):
@@ -358,6 +417,11 @@ def directional_impedance(imp: Impedance):
     Returns:
         ``(M, B, K)``, each ``(..., 3)``.
     """
+    return _directional_kernel(imp)
+
+
+@jax.jit
+def _directional_kernel(imp: Impedance):
     inv_diag = lambda m: 1.0 / jnp.diagonal(jnp.linalg.inv(m), axis1=-2, axis2=-1)  # noqa: E731
     return inv_diag(imp.M), inv_diag(imp.B), inv_diag(imp.K)
 
@@ -382,11 +446,17 @@ def synthesize_emg(key, arm: HumanArm, activation, fs: float, *, mains: float = 
     ``emg_mvic[c] * emg_share[c] * activation(t)``, plus white electrode noise of RMS ``emg_noise`` and a
     ``mains`` Hz hum of amplitude ``mains_hum`` with a random phase per channel.
     """
-    activation = jnp.asarray(activation)
+    activation = as_float_array("activation", activation)
     if activation.ndim != 1:
         raise ValueError(f"activation must be 1-D (T,), got shape {activation.shape}.")
-    n, c = activation.shape[0], arm.n_channels
     sos, gain = _unit_noise_filter(fs)
+    # 2 pi mains on the host (float64), as before the kernel; fs, gain and mains are traced
+    return _synthesize_emg_kernel(key, arm, activation, sos, gain, fs, 2 * np.pi * mains)
+
+
+@jax.jit  # (not filter_jit: fs, gain and omega are Python floats that must be traced, not static)
+def _synthesize_emg_kernel(key, arm: HumanArm, activation, sos, gain, fs, omega):
+    n, c = activation.shape[0], arm.n_channels
     k1, k2, k3 = jax.random.split(key, 3)
     white = jax.random.normal(k1, (n, c), activation.dtype)
     shaped = signals.sosfilt(sos, white) / gain
@@ -395,7 +465,7 @@ def synthesize_emg(key, arm: HumanArm, activation, fs: float, *, mains: float = 
     sensor = arm.emg_noise * jax.random.normal(k2, (n, c), activation.dtype)
     phase = jax.random.uniform(k3, (c,), activation.dtype, 0.0, 2 * np.pi)
     t = jnp.arange(n, dtype=activation.dtype) / fs
-    hum = arm.mains_hum * jnp.sin(2 * np.pi * mains * t[:, None] + phase[None, :])
+    hum = arm.mains_hum * jnp.sin(omega * t[:, None] + phase[None, :])
     return signal + sensor + hum
 
 
