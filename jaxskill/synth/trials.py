@@ -10,6 +10,7 @@ co-contraction drift, sensor noise and, for dynamic trials, a movement along a p
 
 from __future__ import annotations
 
+import functools
 from typing import cast
 
 import equinox as eqx
@@ -19,8 +20,16 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .. import signals
+from .._checks import as_float_array, is_concrete
 from ..io import Recording
-from .human import HumanArm, arm_jacobian, endpoint_impedance, forward_kinematics, impedance_slope, synthesize_emg
+from .human import (
+    HumanArm,
+    _arm_jacobian,
+    _endpoint_impedance,
+    _forward_kinematics,
+    _impedance_slope,
+    synthesize_emg,
+)
 
 __all__ = ["RobotRig", "SensorNoise", "track_path", "PathImpedance", "path_impedance", "simulate_perturbation_trial"]
 
@@ -69,13 +78,24 @@ def track_path(arm: HumanArm, q0, path, iterations: int = 3) -> Float[Array, "T 
     """Joint angles ``(T, 5)`` that move the grip point along ``path`` ``(T, 3)`` (m, relative to the grip
     point at ``q0``): damped Gauss-Newton steps from the previous sample's solution (the minimum-norm
     joint motion of the redundant arm)."""
+    path = as_float_array("path", path)
+    if path.ndim != 2 or path.shape[1] != 3:
+        raise ValueError(f"path must have shape (T, 3), got {path.shape}.")
+    return _track_path_kernel(arm, as_float_array("q0", q0), path, iterations=int(iterations))
 
-    x0 = forward_kinematics(arm, q0)
+
+@functools.partial(jax.jit, static_argnames=("iterations",))
+def _track_path_kernel(arm: HumanArm, q0, path, *, iterations: int):
+    return _track_path(arm, q0, path, iterations)
+
+
+def _track_path(arm: HumanArm, q0, path, iterations: int):
+    x0 = _forward_kinematics(arm, q0)
 
     def step(q, target):
         for _ in range(iterations):
-            jac = arm_jacobian(arm, q)
-            err = x0 + target - forward_kinematics(arm, q)
+            jac = _arm_jacobian(arm, q)
+            err = x0 + target - _forward_kinematics(arm, q)
             q = q + jac.T @ (_inv3(jac @ jac.T + 1e-6 * jnp.eye(3, dtype=jac.dtype)) @ err)
         return q, q
 
@@ -98,14 +118,21 @@ class PathImpedance(eqx.Module):
 def path_impedance(arm: HumanArm, q0, path, cocontraction, fs: float, rig: RobotRig = RobotRig()) -> PathImpedance:
     """:class:`PathImpedance` of the grip point moving along ``path`` ``(T, 3)`` (m, from the grip point at
     ``q0``, sampled at ``fs``): posture by :func:`track_path` and impedance at 20 Hz, linearly interpolated."""
-    path = jnp.asarray(path)
+    path = as_float_array("path", path)
+    if path.ndim != 2 or path.shape[1] != 3:
+        raise ValueError(f"path must have shape (T, 3), got {path.shape}.")
+    return _path_impedance_kernel(arm, as_float_array("q0", q0), path, as_float_array("cocontraction", cocontraction),
+                                  float(fs), rig)
+
+
+def _path_impedance(arm: HumanArm, q0, path, cocontraction, fs: float, rig: RobotRig) -> PathImpedance:
     n, dtype = path.shape[0], path.dtype
     dec = max(1, int(round(fs / _PATH_RATE)))
-    q_grid = track_path(arm, q0, path[::dec])
+    q_grid = _track_path(arm, q0, path[::dec], 3)
     c0 = jnp.asarray(cocontraction, dtype)
     # one posture at a time (lax.map): vmapped over thousands of postures, the batched LAPACK calls were
     # seen to hang XLA:CPU (jaxlib 0.10.2) now and then
-    imp_g, d_imp_g = jax.lax.map(lambda qq: (endpoint_impedance(arm, qq, c0), impedance_slope(arm, qq, c0)), q_grid)
+    imp_g, d_imp_g = jax.lax.map(lambda qq: (_endpoint_impedance(arm, qq, c0), _impedance_slope(arm, qq, c0)), q_grid)
     m_inv = jnp.linalg.inv(imp_g.M + rig.mass * jnp.eye(3, dtype=dtype))
     n_grid = q_grid.shape[0]
     i_all = jnp.arange(n)
@@ -115,6 +142,10 @@ def path_impedance(arm: HumanArm, q0, path, cocontraction, fs: float, rig: Robot
     lerp = lambda g: g[lo] * (1 - frac.reshape((-1,) + (1,) * (g.ndim - 1))) + g[hi] * frac.reshape(  # noqa: E731
         (-1,) + (1,) * (g.ndim - 1))
     return PathImpedance(lerp(q_grid), lerp(m_inv), lerp(imp_g.B), lerp(imp_g.K), lerp(d_imp_g.B), lerp(d_imp_g.K))
+
+
+# fs (sets the grid) and rig (static fields) are static; the subject, posture, path and level traced
+_path_impedance_kernel = eqx.filter_jit(_path_impedance)
 
 
 def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, *,
@@ -149,44 +180,75 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
         along_path: :func:`path_impedance` of ``path``, if already computed (compute it in its own jitted
             call: compiled together with the simulation, XLA:CPU of jaxlib 0.10.2 was seen to hang).
 
+    Steps (one jitted program per schedule shape/kind, rig, noise and ``emg_fs``; the subject, posture and
+    level are traced): :func:`_hand_impedance`, :func:`_activation_drift`, :func:`_bandlimited_tremor`,
+    :func:`_robot_command`, :func:`_integrate` (the RK4 scan), :func:`_measure`.
+
     Returns:
         A :class:`jaxskill.io.Recording` (position relative to the rest posture's grip point, force
         measured by the handle's F/T sensor, sEMG, joint angles, command, events and ground truth at
         the held level).
     """
-    q = jnp.asarray(q)
+    if schedule.kind not in ("position", "force"):
+        raise ValueError(f"schedule.kind must be 'position' or 'force', got {schedule.kind!r}.")
+    n = schedule.signal.shape[0]
+    q = as_float_array("q", q)
+    cocontraction = as_float_array("cocontraction", cocontraction)  # an array, so filter_jit traces it
+    if path is not None:
+        path = as_float_array("path", path)
+        if path.shape != (n, 3):
+            raise ValueError(f"path must have shape ({n}, 3) (the schedule's samples, xyz), got {path.shape}.")
+        if along_path is None:  # its own jitted call (see along_path above)
+            dtype = schedule.signal.dtype
+            if path.dtype != dtype:  # on the host when concrete (astype would compile a program)
+                path = jax.device_put(np.asarray(path, dtype)) if is_concrete(path) else path.astype(dtype)
+            along_path = _path_impedance_kernel(arm, q, path, cocontraction, schedule.fs, rig)
+    emg_rate = None if emg_fs is None else float(emg_fs)
+    return _simulate_kernel(key, arm, q, cocontraction, schedule, emg_rate, rig, noise, path, along_path)
+
+
+@eqx.filter_jit
+def _simulate_kernel(key, arm: HumanArm, q, cocontraction, schedule, emg_fs, rig: RobotRig, noise: SensorNoise,
+                     path, along: PathImpedance | None):
+    """The jitted body of :func:`simulate_perturbation_trial` (inputs checked)."""
     fs = schedule.fs
     dt = 1.0 / fs
     n = schedule.signal.shape[0]
     dtype = schedule.signal.dtype
     k_act, k_trem, k_emg, k_fn, k_xn, k_off = jax.random.split(key, 6)
+    path = None if path is None else path.astype(dtype)
+    imp, constant, per_step = _hand_impedance(arm, q, cocontraction, rig, along, dtype)
+    activation, delta_c = _activation_drift(k_act, arm, cocontraction, n, fs, dtype)
+    trem = _bandlimited_tremor(k_trem, n, fs, arm.tremor_frequency, dtype) * arm.tremor_force
+    u, k_s, d_s = _robot_command(schedule, rig, trem, dt)
+    pos, force = _integrate(arm, rig, u, delta_c, constant, per_step, k_s, d_s, fs)
+    return _measure(k_emg, k_fn, k_xn, k_off, arm, q, schedule, rig, noise, imp, pos, force, activation, k_s, d_s,
+                    path, None if along is None else along.q, emg_fs)
 
-    imp = endpoint_impedance(arm, q, cocontraction)
-    if path is None:
-        d_imp = impedance_slope(arm, q, jnp.asarray(cocontraction, dtype))
-        m_inv = jnp.linalg.inv(imp.M + rig.mass * jnp.eye(3, dtype=dtype))
 
-        per_step = None  # static posture: constant M^-1, B, K and their slopes in the co-contraction
-        constant = (m_inv, imp.B, imp.K, d_imp.B, d_imp.K)
-    else:
-        path = jnp.asarray(path, dtype)
-        if path.shape != (n, 3):
-            raise ValueError(f"path must have shape ({n}, 3) (the schedule's samples, xyz), got {path.shape}.")
-        along = path_impedance(arm, q, path, cocontraction, fs, rig) if along_path is None else along_path
-        q_path, per_step = along.q, (along.m_inv, along.B, along.K, along.dB, along.dK)
+def _hand_impedance(arm: HumanArm, q, cocontraction, rig: RobotRig, along: PathImpedance | None, dtype):
+    """The true impedance at ``q`` and what the integrator needs: ``constant`` ``(M^-1, B, K, dB, dK)`` for a
+    static posture (``per_step`` None), or ``per_step`` the same per sample along a path (``constant`` None)."""
+    imp = _endpoint_impedance(arm, q, cocontraction)
+    if along is not None:
+        return imp, None, (along.m_inv, along.B, along.K, along.dB, along.dK)
+    d_imp = _impedance_slope(arm, q, jnp.asarray(cocontraction, dtype))
+    m_inv = jnp.linalg.inv(imp.M + rig.mass * jnp.eye(3, dtype=dtype))
+    return imp, (m_inv, imp.B, imp.K, d_imp.B, d_imp.K), None
 
-    # Slow fluctuation of the held co-contraction (below 1 Hz), unit RMS, times the jitter.
-    drift = signals.sosfiltfilt(signals.butter(2, 1.0, fs), jax.random.normal(k_act, (n,), dtype))
+
+def _activation_drift(key, arm: HumanArm, cocontraction, n: int, fs: float, dtype):
+    """Slow fluctuation of the held co-contraction (below 1 Hz), unit RMS, times the jitter: the activation
+    ``(n,)`` and its deviation from the held level."""
+    drift = signals.sosfiltfilt(signals.butter(2, 1.0, fs), jax.random.normal(key, (n,), dtype))
     drift = drift / jnp.sqrt(jnp.mean(drift**2))
     activation = cocontraction * (1.0 + arm.activation_jitter * drift)
-    delta_c = activation - cocontraction
+    return activation, activation - cocontraction
 
-    f0 = arm.tremor_frequency
-    trem = _bandlimited_tremor(k_trem, n, fs, f0, dtype) * arm.tremor_force
 
-    n_delay_max = int(round(_MAX_DELAY_S * fs))
-    delay = jnp.clip(jnp.round(arm.reflex_latency * fs).astype(jnp.int32), 1, n_delay_max - 1)
-
+def _robot_command(schedule, rig: RobotRig, trem, dt: float):
+    """Inputs per sample ``u`` ``(n, 5, 3)`` (commanded position, velocity, acceleration, force; tremor) and the
+    robot's spring ``k_s`` and damper ``d_s`` for the schedule's protocol."""
     if schedule.kind == "position":
         x_cmd = schedule.signal
         v_cmd = cast(jax.Array, jnp.gradient(x_cmd, dt, axis=0))  # one axis: one array
@@ -194,13 +256,21 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
         k_s = rig.servo_stiffness
         d_s = 2 * rig.servo_damping_ratio * np.sqrt(k_s * rig.mass)
         f_cmd = jnp.zeros_like(x_cmd)
-    elif schedule.kind == "force":
+    else:  # "force" (checked by the caller)
         x_cmd = v_cmd = a_cmd = jnp.zeros_like(schedule.signal)
         k_s = rig.impedance_stiffness
         d_s = 2 * rig.damping_ratio * np.sqrt(k_s * rig.mass)
         f_cmd = schedule.signal
-    else:
-        raise ValueError(f"schedule.kind must be 'position' or 'force', got {schedule.kind!r}.")
+    return jnp.stack([x_cmd, v_cmd, a_cmd, f_cmd, trem], axis=1), k_s, d_s
+
+
+def _integrate(arm: HumanArm, rig: RobotRig, u, delta_c, constant, per_step, k_s: float, d_s: float, fs: float):
+    """RK4 at ``fs`` of the hand coupled to the handle, with the delayed voluntary correction: position and
+    measured force ``(n, 3)``."""
+    dt = 1.0 / fs
+    dtype = u.dtype
+    n_delay_max = int(round(_MAX_DELAY_S * fs))
+    delay = jnp.clip(jnp.round(arm.reflex_latency * fs).astype(jnp.int32), 1, n_delay_max - 1)
 
     def robot_force(x, v, u):
         xc, vc, ac, fc = u[0], u[1], u[2], u[3]
@@ -241,11 +311,19 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
 
     zeros = jnp.zeros(3, dtype)
     carry0 = (zeros, zeros, zeros, jnp.zeros((n_delay_max, 3), dtype), jnp.asarray(0, jnp.int32))
-    u = jnp.stack([x_cmd, v_cmd, a_cmd, f_cmd, trem], axis=1)
     u_next = jnp.concatenate([u[1:], u[-1:]], axis=0)
     _, (pos, force) = jax.lax.scan(step, carry0, (u, u_next, delta_c, per_step))
+    return pos, force
 
-    jac = arm_jacobian(arm, q)
+
+def _measure(k_emg, k_fn, k_xn, k_off, arm: HumanArm, q, schedule, rig: RobotRig, noise: SensorNoise, imp, pos,
+             force, activation, k_s: float, d_s: float, path, q_path, emg_fs: float | None):
+    """Joint angles, the path's own terms, sensor noise and the sEMG: the :class:`Recording`."""
+    fs = schedule.fs
+    dt = 1.0 / fs
+    n = schedule.signal.shape[0]
+    dtype = schedule.signal.dtype
+    jac = _arm_jacobian(arm, q)
     joint_angles = q[None, :] + pos @ jnp.linalg.pinv(jac).T
     if path is not None:
         # the path's own terms: the robot's spring and damper along it and the handle's inertia
