@@ -1,16 +1,18 @@
 """The sEMG-to-stiffness map of Zhang et al. 2025 (eq. 8, Table 2): per axis, the line ``K = T_K S + K0`` from the
 normalized sEMG level ``S`` to the identified stiffness ``K``, fitted by least squares
 (:func:`fit_emg_stiffness`, :func:`~jaxskill.identify.ols.fit_impedance` with ``model="k"`` and an offset) and
-evaluated by :class:`EmgStiffnessMap`.
+evaluated by :class:`EmgStiffnessMap`. The fit checks its inputs on the host and runs one jitted kernel.
 """
 
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
-from .._checks import as_float_array, check_finite
+from .._checks import as_float_array, check_finite, is_concrete
 from .ols import fit_impedance
 
 __all__ = ["EmgStiffnessMap", "fit_emg_stiffness"]
@@ -44,13 +46,22 @@ def fit_emg_stiffness(S, K, mask=None) -> EmgStiffnessMap:
         raise ValueError(f"K must have shape {S.shape + (3,)} to match S {S.shape}, got {K.shape}.")
     if S.shape[-1] < 2:
         raise ValueError(f"S needs at least 2 observations to fit a line, got {S.shape[-1]}.")
-    keep = jnp.ones(K.shape, bool) if mask is None else jnp.asarray(mask, bool)
+    if mask is None:
+        keep = np.ones(K.shape, bool)
+    else:  # on the host when concrete
+        keep = np.asarray(mask, bool) if is_concrete(mask) else jnp.asarray(mask, bool)
+    xp = np if isinstance(keep, np.ndarray) else jnp
     if keep.shape == S.shape:
-        keep = jnp.broadcast_to(keep[..., None], K.shape)
+        keep = xp.broadcast_to(keep[..., None], K.shape)
     if keep.shape != K.shape:
         raise ValueError(f"mask must have shape {S.shape} or {K.shape}, got {keep.shape}.")
-    check_finite("S", S, jnp.any(keep, axis=-1))
+    check_finite("S", S, xp.any(keep, axis=-1))
     check_finite("K", K, keep)
+    return _emg_map_kernel(S, K, keep)
+
+
+@jax.jit
+def _emg_map_kernel(S, K, keep) -> EmgStiffnessMap:
     Sb = jnp.broadcast_to(S[..., None], K.shape)
     fit = fit_impedance(
         jnp.moveaxis(K, -1, -2), jnp.zeros_like(jnp.moveaxis(K, -1, -2)),

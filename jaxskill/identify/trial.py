@@ -4,6 +4,8 @@
 :func:`~jaxskill.identify.ols.qc_gates` and averages ``M``, ``B``, ``K`` over them per axis
 (:class:`TrialImpedance`). :func:`identify_coupled` fits the coupled model ``f = M a + B v + K x`` with full 3x3
 matrices instead, by least squares over the samples of all valid windows at once (:class:`CoupledImpedance`).
+
+Both run as one jitted program per recording shapes and options (the QC thresholds and discard time traced).
 """
 
 from __future__ import annotations
@@ -13,8 +15,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from .ols import ImpedanceFit, fit_impedance, qc_gates
-from .windows import perturbation_windows
+from .._checks import as_float_array, check_choice
+from .ols import _MODELS, ImpedanceFit, _qc_kernel, fit_impedance
+from .windows import _window_config, _windows
 
 __all__ = ["TrialImpedance", "identify", "CoupledImpedance", "identify_coupled"]
 
@@ -48,10 +51,18 @@ def identify(rec, *, protocol: str | None = None, model: str = "mbk", discard: f
         min_peak_force, min_peak_disp: QC gates (N, m).
         **window_options: overrides for :data:`PROTOCOLS`.
     """
-    win = perturbation_windows(rec, protocol=protocol, discard=discard, **window_options)
+    check_choice("model", model, set(_MODELS))
+    return _identify_kernel(rec, _window_config(rec, protocol, window_options), model,
+                            as_float_array("discard", discard), as_float_array("min_peak_force", min_peak_force),
+                            as_float_array("min_peak_disp", min_peak_disp))
+
+
+@eqx.filter_jit
+def _identify_kernel(rec, cfg: tuple, model: str, discard, min_peak_force, min_peak_disp) -> TrialImpedance:
+    win = _windows(rec, discard, cfg, True)
     fit = fit_impedance(win.force, win.acc, win.vel, win.disp, model=model)
-    ok = win.valid & qc_gates(fit, win.force, win.disp, model=model, min_peak_force=min_peak_force,
-                              min_peak_disp=min_peak_disp)
+    # qc_gates' kernel: the thresholds are traced here (qc_gates itself takes Python floats)
+    ok = win.valid & _qc_kernel(fit, win.force, win.disp, None, min_peak_force, min_peak_disp, model=model)
     onehot = jax.nn.one_hot(win.axis, 3, dtype=fit.K.dtype) * ok[:, None]
     count = jnp.sum(onehot, axis=0)
 
@@ -82,7 +93,12 @@ def identify_coupled(rec, *, protocol: str | None = None, discard: float = 0.0, 
     windows of a whole trial provides it. Use it when the robot lets the hand move off the perturbed
     axis (force pulses through a compliant controller), where per-axis fits mix in the coupling.
     """
-    win = perturbation_windows(rec, protocol=protocol, discard=discard, project=False, **window_options)
+    return _coupled_kernel(rec, _window_config(rec, protocol, window_options), as_float_array("discard", discard))
+
+
+@eqx.filter_jit
+def _coupled_kernel(rec, cfg: tuple, discard) -> CoupledImpedance:
+    win = _windows(rec, discard, cfg, False)
     w = win.valid.astype(win.force.dtype)[:, None]  # (n, 1) zero weight on invalid windows
     reg = jnp.concatenate([win.acc, win.vel, win.disp], axis=-1).reshape(-1, 9)  # (n L, 9)
     y = win.force.reshape(-1, 3)

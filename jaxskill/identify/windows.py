@@ -5,13 +5,19 @@ cuts a recording the way both protocols do, with their settings in :data:`PROTOC
 15 ms guard, 260 ms window, 25 ms pre-onset baseline, 18 Hz low-pass; Zhang et al. 2025: the first 200 ms of
 each cycle): resampling, zero-phase low-pass, Savitzky-Golay position, velocity and acceleration, the pre-onset
 mean subtracted, and the projection ``x . (sign e_axis)`` on the signed perturbation axis (:class:`Windows`).
+
+Each function checks its options on the host and runs one jitted kernel (sample counts static; thresholds and
+the discard time traced; a protocol's settings static, since they fix filters and window lengths).
 """
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .. import signals
@@ -37,9 +43,18 @@ def detect_onsets(signal, fs: float, *, threshold: float, min_gap: float, max_ev
         ``(onset, valid)``: ``(max_events,)`` sample indices and a mask of the slots filled.
     """
     x = as_float_array("signal", signal, min_ndim=1)
+    if x.ndim > 2:
+        raise ValueError(f"signal must be (T,) or (T, D), got shape {x.shape}.")
+    if not isinstance(max_events, (int, np.integer)) or max_events < 1:
+        raise ValueError(f"max_events must be a positive integer, got {max_events!r}.")
+    return _onsets_kernel(x, threshold, n_mean=max(1, int(baseline * fs)), nb=max(1, int(round(baseline * fs))),
+                          gap=int(round(min_gap * fs)), max_events=int(max_events))
+
+
+@functools.partial(jax.jit, static_argnames=("n_mean", "nb", "gap", "max_events"))
+def _onsets_kernel(x, threshold, *, n_mean: int, nb: int, gap: int, max_events: int):
     if x.ndim == 2:
-        x = x - jnp.mean(x[: max(1, int(baseline * fs))], axis=0)
-    nb = max(1, int(round(baseline * fs)))
+        x = x - jnp.mean(x[:n_mean], axis=0)
     csum = jnp.concatenate([jnp.zeros((1,) + x.shape[1:], x.dtype), jnp.cumsum(x, axis=0)])
     idx = jnp.arange(x.shape[0])
     lo = jnp.maximum(idx - nb, 0)
@@ -49,7 +64,6 @@ def detect_onsets(signal, fs: float, *, threshold: float, min_gap: float, max_ev
     mag = jnp.linalg.norm(dev, axis=-1) if x.ndim == 2 else jnp.abs(dev)
     above = mag >= threshold
     rising = above & ~jnp.concatenate([jnp.zeros(1, bool), above[:-1]])
-    gap = int(round(min_gap * fs))
 
     def step(last, inp):
         i, r = inp
@@ -74,8 +88,19 @@ def extract_windows(x, onset, start: int, length: int):
         ``(windows, inside)``: ``(n, length, ...)`` and ``(n,)`` True where the window lies in ``x``
         (windows that do not are filled from the clamped position and must be discarded).
     """
-    x = jnp.asarray(x)
-    onset = jnp.asarray(onset)
+    if np.ndim(x) < 1 or np.ndim(onset) != 1:
+        raise ValueError(f"x must have a time axis and onset be 1-D, got shapes {np.shape(x)} and {np.shape(onset)}.")
+    if not isinstance(length, (int, np.integer)) or not 1 <= length <= np.shape(x)[0]:
+        raise ValueError(f"length must be an integer in [1, {np.shape(x)[0]}], got {length!r}.")
+    return _extract_kernel(x, onset, start, length=int(length))
+
+
+@functools.partial(jax.jit, static_argnames=("length",))
+def _extract_kernel(x, onset, start, *, length: int):
+    return _extract_windows(x, onset, start, length)
+
+
+def _extract_windows(x, onset, start, length: int):
     first = onset + start
     inside = (first >= 0) & (first + length <= x.shape[0])
     safe = jnp.clip(first, 0, x.shape[0] - length)
@@ -134,6 +159,12 @@ def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0
             :func:`identify_coupled`).
         **overrides: any of ``rate``, ``guard``, ``window``, ``baseline``, ``lowpass``, ``savgol``.
     """
+    cfg = _window_config(rec, protocol, overrides)
+    return _windows_kernel(rec, as_float_array("discard", discard), cfg, bool(project))
+
+
+def _window_config(rec, protocol: str | None, overrides: dict) -> tuple:
+    """The checked settings of :func:`perturbation_windows` as a sorted tuple of items (a static argument)."""
     protocol = protocol or rec.protocol
     check_choice("protocol", protocol, set(PROTOCOLS))
     cfg = dict(PROTOCOLS[protocol])
@@ -144,6 +175,12 @@ def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0
     if rec.event_time is None:
         raise ValueError("rec has no perturbation events (event_time/axis/sign); detect them with "
                          "detect_onsets and attach them, or pass a recording with events.")
+    return tuple(sorted(cfg.items()))
+
+
+def _windows(rec, discard, cfg_items: tuple, project: bool) -> Windows:
+    """The body of :func:`perturbation_windows` (jitted by :data:`_windows_kernel`)."""
+    cfg = dict(cfg_items)
     fs_in = rec.fs
     force, pos = rec.force, rec.position
     fs = fs_in
@@ -172,8 +209,8 @@ def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0
     direction = jax.nn.one_hot(axis, 3, dtype=force.dtype) * sign[:, None]
 
     def cut(x):
-        win, inside = extract_windows(x, onset, start, length)
-        base, base_in = extract_windows(x, onset, -nb, nb)
+        win, inside = _extract_windows(x, onset, start, length)
+        base, base_in = _extract_windows(x, onset, -nb, nb)
         win = win - jnp.mean(base, axis=1, keepdims=True)
         if not project:
             return win, inside & base_in
@@ -185,3 +222,8 @@ def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0
     e_w, _ = cut(pos)
     valid = ok & (jnp.asarray(rec.event_time) >= discard)
     return Windows(f_w, a_w, v_w, e_w, axis, sign, valid, fs)
+
+
+# the protocol settings and rec.fs are static (they set the filters and the window lengths); the recording's
+# arrays and discard are traced
+_windows_kernel = eqx.filter_jit(_windows)

@@ -2,11 +2,13 @@
 :func:`wrist_angles` (eq. 1: ``q_RU = atan2(R13, R11)``, ``q_FE = arcsin(-R12)``, ``q_PS = atan2(-R32, R22)``),
 :func:`wrench_to_wrist` (eq. 2-3: ``F_W = R R0 F_L``, ``T_W = R R0 ([delta x] F_L + T_L)``) and
 :func:`fit_joint_impedance` (eq. 6-7: ``T_i = T_avg + k q_i (+ b qdot_i)`` by least squares, one mean torque
-``T_avg`` per period of the movement; :class:`JointImpedanceFit`).
+``T_avg`` per period of the movement; :class:`JointImpedanceFit`). Each checks its inputs on the host and runs
+one jitted kernel.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import equinox as eqx
@@ -31,6 +33,11 @@ def wrist_angles(R) -> Float[Array, "... 3"]:
     R = as_float_array("R", R, min_ndim=2)
     if R.shape[-2:] != (3, 3):
         raise ValueError(f"R must have shape (..., 3, 3), got {R.shape}.")
+    return _wrist_angles_kernel(R)
+
+
+@jax.jit
+def _wrist_angles_kernel(R):
     ru = jnp.arctan2(R[..., 0, 2], R[..., 0, 0])
     fe = jnp.arcsin(jnp.clip(-R[..., 0, 1], -1.0, 1.0))
     ps = jnp.arctan2(-R[..., 2, 1], R[..., 1, 1])
@@ -60,6 +67,11 @@ def wrench_to_wrist(wrench, R, R0, delta) -> Float[Array, "... 6"]:
         raise ValueError(f"R and R0 must end in (3, 3), got {R.shape} and {R0.shape}.")
     if delta.shape[-1] != 3:
         raise ValueError(f"delta must have shape (3,), got {delta.shape}.")
+    return _wrench_kernel(wrench, R, R0, delta)
+
+
+@jax.jit
+def _wrench_kernel(wrench, R, R0, delta):
     rr0 = R @ R0
     f_l, t_l = wrench[..., :3], wrench[..., 3:]
     f_w = jnp.einsum("...ij,...j->...i", rr0, f_l)
@@ -106,6 +118,12 @@ def fit_joint_impedance(torque, q, qdot=None, *, period: int | None = None) -> J
         period = n
     if not isinstance(period, (int, np.integer)) or not 3 <= period <= n:
         raise ValueError(f"period must be an integer number of samples in [3, {n}], got {period!r}.")
+    return _joint_fit_kernel(torque, q, qdot, period=int(period))
+
+
+@functools.partial(jax.jit, static_argnames=("period",))
+def _joint_fit_kernel(torque, q, qdot, *, period: int) -> JointImpedanceFit:
+    n = torque.shape[-1]
     n_periods = math.ceil(n / period)
     seg = jnp.arange(n) // period
     counts = jnp.bincount(seg, length=n_periods).astype(torque.dtype)
