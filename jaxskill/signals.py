@@ -560,7 +560,13 @@ def resample(x, fs_in: float, fs_out: float, *, axis: int | None = None, antiali
         sos = butter(8, 0.4 * fs_out, fs_in)
         padlen = _checked_padlen(sos, None, n)
     n_out = int(math.floor((n - 1) / fs_in * fs_out + 1e-9)) + 1
-    return _resample_kernel(x, sos, fs_in, fs_out, ax=ax, padlen=padlen, n_out=n_out)
+    return _resample_kernel(x, _coeffs(sos, x), fs_in, fs_out, ax=ax, padlen=padlen, n_out=n_out)
+
+
+def _coeffs(c: np.ndarray | None, x: jax.Array) -> np.ndarray | None:
+    """Designed coefficients in the signal's dtype, on the host: a float64 numpy argument would reach a kernel
+    traced inside another one (the caller's jit) as float64 even without x64, and fail to lower."""
+    return None if c is None else np.asarray(c, x.dtype)
 
 
 @functools.partial(jax.jit, static_argnames=("ax", "padlen", "n_out"))
@@ -618,6 +624,7 @@ def emg_envelope(emg, fs: float, *, pipeline: str = "srivastava2025", mvic=None,
     n = emg.shape[ax]
     if pipeline == "zhang2025":
         notch_sos, band_sos, window, pads = _zhang_design(fs, mains, n)
+        notch_sos, band_sos = _coeffs(notch_sos, emg), _coeffs(band_sos, emg)
         if mvic is None and rest is None:
             return _zhang_kernel(emg, notch_sos, band_sos, None, None, ax=ax, window=window, pads=pads)
         if mvic is None or rest is None:
@@ -634,7 +641,7 @@ def emg_envelope(emg, fs: float, *, pipeline: str = "srivastava2025", mvic=None,
         raise ValueError(f"window = {window} samples exceeds the signal length {n}.")
     if mvic is not None:
         mvic = _check_mvic(mvic, emg.shape[-1] if ax != emg.ndim - 1 else emg.shape[-2])
-    return _srivastava_kernel(emg, sos, mvic, ax=ax, window=window, padlen=padlen)
+    return _srivastava_kernel(emg, _coeffs(sos, emg), mvic, ax=ax, window=window, padlen=padlen)
 
 
 @functools.partial(jax.jit, static_argnames=("ax", "window", "padlen"))
@@ -698,7 +705,8 @@ def emg_envelope_levels(emg, fs: float, *, mains: float | None = 50.0, axis: int
     emg = as_float_array("emg", emg, min_ndim=2)
     ax = _time_axis(emg, axis)
     notch_sos, band_sos, window, pads = _zhang_design(fs, mains, emg.shape[ax])
-    return _zhang_levels_kernel(emg, notch_sos, band_sos, ax=ax, window=window, pads=pads)
+    return _zhang_levels_kernel(emg, _coeffs(notch_sos, emg), _coeffs(band_sos, emg), ax=ax, window=window,
+                                pads=pads)
 
 
 @functools.partial(jax.jit, static_argnames=("ax", "window", "pads"))

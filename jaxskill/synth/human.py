@@ -451,7 +451,8 @@ def synthesize_emg(key, arm: HumanArm, activation, fs: float, *, mains: float = 
         raise ValueError(f"activation must be 1-D (T,), got shape {activation.shape}.")
     sos, gain = _unit_noise_filter(fs)
     # 2 pi mains on the host (float64), as before the kernel; fs, gain and mains are traced
-    return _synthesize_emg_kernel(key, arm, activation, sos, gain, fs, 2 * np.pi * mains)
+    # sos in the activation's dtype on the host (a float64 numpy argument fails to lower inside a caller's jit)
+    return _synthesize_emg_kernel(key, arm, activation, np.asarray(sos, activation.dtype), gain, fs, 2 * np.pi * mains)
 
 
 @jax.jit  # (not filter_jit: fs, gain and omega are Python floats that must be traced, not static)
