@@ -6,13 +6,13 @@ import pytest
 from jaxskill.synth import human as H
 from jaxskill.synth import trials
 
-Q = jnp.asarray(H.POSTURE_ZHANG2025)
+Q = np.asarray(H.POSTURE_ZHANG2025, np.float32)
 APPENDIX_B = {"M": (0.092, 1.082), "B": (3.46, 57.0), "K": (97.29, 1282.18)}
 
 
 def test_endpoint_matrices_are_spd_and_match_numpy_mapping(x64):
     arm = H.default_subject()
-    q = jnp.asarray(H.POSTURE_ZHANG2025, jnp.float64)
+    q = np.asarray(H.POSTURE_ZHANG2025, np.float64)
     imp = H.endpoint_impedance(arm, q, 0.3)
     J = np.asarray(H.arm_jacobian(arm, q))
     Kq = np.asarray(H.joint_stiffness(arm, 0.3))
@@ -21,8 +21,9 @@ def test_endpoint_matrices_are_spd_and_match_numpy_mapping(x64):
         assert np.all(np.linalg.eigvalsh(np.asarray(m)) > 0)
     # Jacobian against central finite differences of the forward kinematics
     eps = 1e-6
-    fd = np.stack([(H.forward_kinematics(arm, q.at[j].add(eps)) - H.forward_kinematics(arm, q.at[j].add(-eps)))
-                   / (2 * eps) for j in range(5)], axis=1)
+    step = np.eye(5) * eps
+    fk = lambda qq: np.asarray(H.forward_kinematics(arm, qq))  # noqa: E731  (one compile for all 10 postures)
+    fd = np.stack([(fk(q + step[j]) - fk(q - step[j])) / (2 * eps) for j in range(5)], axis=1)
     np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-9)
 
 
@@ -53,7 +54,7 @@ def test_six_poses_fall_in_appendix_b_ranges():
 def test_population_vmaps_and_varies():
     arms = H.sample_population(jax.random.PRNGKey(0), 16)
     assert arms.k_gain.shape == (16, 5) and arms.emg_mvic.shape == (16, 8)
-    K = jax.vmap(lambda a: jnp.diag(H.endpoint_impedance(a, Q, 0.3).K))(arms)
+    K = np.asarray(jax.jit(jax.vmap(lambda a: jnp.diag(H.endpoint_impedance(a, Q, 0.3).K)))(arms))
     assert K.shape == (16, 3) and np.all(np.isfinite(K))
     assert np.std(K[:, 0]) / np.mean(K[:, 0]) > 0.05
 
@@ -61,7 +62,8 @@ def test_population_vmaps_and_varies():
 def test_impedance_grad_wrt_cocontraction_matches_fd():
     arm = H.default_subject()
     f = lambda c: jnp.trace(H.endpoint_impedance(arm, Q, c).K)  # noqa: E731
-    g = jax.grad(f)(0.3)
+    f = jax.jit(f)  # one program for f and one for its gradient, not op by op
+    g = jax.jit(jax.grad(f))(0.3)
     fd = (f(0.31) - f(0.29)) / 0.02
     np.testing.assert_allclose(g, fd, rtol=1e-3)
 
@@ -74,7 +76,7 @@ def test_trial_simulation_force_satisfies_hand_dynamics(x64):
 
     arm = quiet_subject()
     sched = perturb.sin2_schedule(jax.random.PRNGKey(0), 3.0)
-    q = jnp.asarray(H.POSTURE_ZHANG2025, jnp.float64)
+    q = np.asarray(H.POSTURE_ZHANG2025, np.float64)
     rec = trials.simulate_perturbation_trial(jax.random.PRNGKey(1), arm, q, 0.3, sched,
                                         noise=trials.SensorNoise(force=0.0, force_offset=0.0, position=0.0))
     x, f = np.asarray(rec.position), np.asarray(rec.force)

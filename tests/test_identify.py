@@ -23,9 +23,10 @@ def _windows(key, n, T=52, M=0.8, B=20.0, K=400.0, noise=0.05):
 def test_fit_impedance_matches_numpy_lstsq(x64):
     f, a, v, e = _windows(0, 20)
     fit = I.fit_impedance(f, a, v, e)
+    M, B, K = np.asarray(fit.M), np.asarray(fit.B), np.asarray(fit.K)
     for i in range(20):
         want = np.linalg.lstsq(np.column_stack([a[i], v[i], e[i]]), f[i], rcond=None)[0]
-        np.testing.assert_allclose([fit.M[i], fit.B[i], fit.K[i]], want, rtol=1e-8)
+        np.testing.assert_allclose([M[i], B[i], K[i]], want, rtol=1e-8)
     fit_bk = I.fit_impedance(f, a, v, e, model="bk", fit_offset=True)
     want = np.linalg.lstsq(np.column_stack([v[0], e[0], np.ones(52)]), f[0], rcond=None)[0]
     np.testing.assert_allclose([fit_bk.B[0], fit_bk.K[0], fit_bk.offset[0]], want, rtol=1e-8)
@@ -42,14 +43,15 @@ def test_fit_impedance_mask_equals_truncation(x64):
 
 
 def test_fit_impedance_jit_vmap_grad():
-    f, a, v, e = (jnp.asarray(x, jnp.float32) for x in _windows(2, 8))
+    f, a, v, e = (x.astype(np.float32) for x in _windows(2, 8))
     fit = jax.jit(lambda *x: I.fit_impedance(*x))(f, a, v, e)
     fit_v = jax.vmap(lambda *x: I.fit_impedance(*x))(f[:, None], a[:, None], v[:, None], e[:, None])
-    np.testing.assert_allclose(fit.K, fit_v.K[:, 0], rtol=2e-3)
+    np.testing.assert_allclose(fit.K, np.asarray(fit_v.K)[:, 0], rtol=2e-3)
     np.testing.assert_allclose(fit.K, 400.0, rtol=0.05)
-    # dK/df is a fixed linear functional of the force: d(sum K)/d(scale) = sum K at scale 1
-    g = jax.grad(lambda s: jnp.sum(I.fit_impedance(s * f, a, v, e).K))(1.0)
-    np.testing.assert_allclose(g, jnp.sum(fit.K), rtol=1e-3)
+    # dK/df is a fixed linear functional of the force: d(sum K)/d(scale) = sum K at scale 1 (under jit: one
+    # program, not the backward pass op by op)
+    g = jax.jit(jax.grad(lambda s: jnp.sum(I.fit_impedance(s * f, a, v, e).K)))(1.0)
+    np.testing.assert_allclose(g, np.sum(np.asarray(fit.K)), rtol=1e-3)
 
 
 def test_singular_windows_are_flagged_not_crashing():
@@ -102,8 +104,9 @@ def test_detect_onsets_finds_pulses():
 
 
 def test_extract_windows_flags_out_of_range():
-    x = jnp.arange(100.0)
-    w, inside = I.extract_windows(x, jnp.array([10, 95]), 0, 10)
+    x = np.arange(100.0, dtype=np.float32)
+    w, inside = I.extract_windows(x, np.array([10, 95]), 0, 10)
+    w, inside = np.asarray(w), np.asarray(inside)
     np.testing.assert_allclose(w[0], np.arange(10, 20))
     assert bool(inside[0]) and not bool(inside[1])
 
@@ -113,7 +116,7 @@ def test_pulse_protocol_measures_directional_stiffness():
     from conftest import quiet_subject
 
     arm = quiet_subject()
-    q = jnp.asarray(H.POSTURE_ZHANG2025)
+    q = np.asarray(H.POSTURE_ZHANG2025, np.float32)
     sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), 60.0)
     quiet = trials.SensorNoise(force=0.0, force_offset=0.0, position=0.0)
     rec = jax.jit(lambda k: trials.simulate_perturbation_trial(k, arm, q, 0.3, sched, noise=quiet))(
@@ -130,7 +133,7 @@ def test_identify_coupled_recovers_full_matrices():
     from conftest import quiet_subject
 
     arm = quiet_subject()
-    q = jnp.asarray(H.POSTURE_ZHANG2025)
+    q = np.asarray(H.POSTURE_ZHANG2025, np.float32)
     sched = perturb.force_pulse_schedule(jax.random.PRNGKey(0), 120.0)
     rec = jax.jit(lambda k: trials.simulate_perturbation_trial(k, arm, q, 0.3, sched))(jax.random.PRNGKey(1))
     full = I.identify_coupled(rec, rate=None, lowpass=None, savgol=0.015)

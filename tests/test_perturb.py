@@ -9,16 +9,17 @@ def test_sin2_schedule_follows_eq11():
     s = P.sin2_schedule(jax.random.PRNGKey(0), 12.0, 1000.0)
     sig = np.asarray(s.signal)
     assert sig.shape == (12000, 3) and s.onset.shape == (12,)
+    axis, sign = np.asarray(s.axis), np.asarray(s.sign)
     # balanced: every direction twice in 12 cycles
-    dirs = np.asarray(s.axis) * 2 + (np.asarray(s.sign) < 0)
+    dirs = axis * 2 + (sign < 0)
     assert np.all(np.bincount(dirs, minlength=6) == 2)
     for k in range(12):
-        seg = sig[k * 1000:(k + 1) * 1000, s.axis[k]] * s.sign[k]
+        seg = sig[k * 1000:(k + 1) * 1000, axis[k]] * sign[k]
         t = np.arange(1000) / 1000.0
         want = np.where(t <= 0.4, 0.01 * np.sin(np.pi * t / 0.4) ** 2, 0.0)
         np.testing.assert_allclose(seg, want, atol=1e-7)
         assert abs(seg[200] - 0.01) < 1e-7  # reversal at 0.2 s
-        other = np.delete(sig[k * 1000:(k + 1) * 1000], s.axis[k], axis=1)
+        other = np.delete(sig[k * 1000:(k + 1) * 1000], axis[k], axis=1)
         assert np.all(other == 0)
     v = np.gradient(sig, 1e-3, axis=0)
     assert np.abs(v[0]).max() < 1e-3 and np.abs(v[400]).max() < 1e-3  # zero speed at both ends
@@ -28,9 +29,9 @@ def test_force_pulses_follow_the_thesis():
     s = P.force_pulse_schedule(jax.random.PRNGKey(1), 90.0, 1000.0)
     on = np.asarray(s.onset)[np.asarray(s.valid)]
     assert np.all(np.diff(on) >= 4000)
-    sig = np.asarray(s.signal)
+    sig, axis = np.asarray(s.signal), np.asarray(s.axis)
     for i, o in enumerate(on):
-        pulse = sig[o:o + 80, s.axis[i]]
+        pulse = sig[o:o + 80, axis[i]]
         np.testing.assert_allclose(np.abs(pulse), 8.0)
         assert np.all(sig[o + 80:o + 4000] == 0)
 
@@ -52,7 +53,7 @@ def test_force_pulses_count_and_axes_for_dynamic_trials():
 
 def test_schedules_vmap():
     keys = jax.random.split(jax.random.PRNGKey(2), 4)
-    out = jax.vmap(lambda k: P.sin2_schedule(k, 6.0).signal)(keys)
+    out = np.asarray(jax.vmap(lambda k: P.sin2_schedule(k, 6.0).signal)(keys))
     assert out.shape == (4, 6000, 3)
     assert not np.allclose(out[0], out[1])
 

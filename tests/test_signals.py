@@ -35,14 +35,16 @@ def test_savgol_matches_scipy(x64, deriv, window, order):
 
 def test_filters_jit_vmap_grad():
     sos = S.butter(4, 30.0, FS)
-    x = jax.random.normal(jax.random.PRNGKey(0), (5, 300, 2))
+    x = np.random.default_rng(0).standard_normal((5, 300, 2)).astype(np.float32)
     f = jax.jit(jax.vmap(lambda s: S.sosfiltfilt(sos, s)))
-    assert f(x).shape == x.shape
-    np.testing.assert_allclose(f(x)[2], S.sosfiltfilt(sos, x[2]), rtol=1e-5, atol=1e-6)
+    y = np.asarray(f(x))
+    assert y.shape == x.shape
+    np.testing.assert_allclose(y[2], S.sosfiltfilt(sos, x[2]), rtol=1e-5, atol=1e-6)
     # the filter is linear: its gradient w.r.t. the input is the adjoint filter, finite and nonzero
-    g = jax.grad(lambda s: jnp.sum(S.sosfilt(sos, s) ** 2))(x[0])
+    # (gradients under jit: one program each, not the backward pass op by op)
+    g = np.asarray(jax.jit(jax.grad(lambda s: jnp.sum(S.sosfilt(sos, s) ** 2)))(x[0]))
     assert np.all(np.isfinite(g)) and np.abs(g).max() > 0
-    gs = jax.grad(lambda s: jnp.sum(S.savgol(s, 11, 3, 2, 1e-3)))(x[0])
+    gs = jax.jit(jax.grad(lambda s: jnp.sum(S.savgol(s, 11, 3, 2, 1e-3))))(x[0])
     assert np.all(np.isfinite(gs))
 
 
@@ -57,11 +59,11 @@ def test_moving_average_and_rms_against_numpy(x64):
 
 
 def test_cocontraction_and_normalization():
-    p_b = jnp.array([0.1, 0.5, 0.3])
-    p_t = jnp.array([0.2, 0.4, 0.3])
+    p_b = np.array([0.1, 0.5, 0.3], np.float32)
+    p_t = np.array([0.2, 0.4, 0.3], np.float32)
     np.testing.assert_allclose(S.cocontraction(p_b, p_t), [0.1, 0.4, 0.3])
-    np.testing.assert_allclose(S.mvic_normalize(jnp.array([[1.0, 2.0]]), jnp.array([2.0, 4.0])), [[0.5, 0.5]])
-    np.testing.assert_allclose(S.minmax_normalize(jnp.array([2.0, 4.0, 6.0])), [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(S.mvic_normalize(np.array([[1.0, 2.0]]), np.array([2.0, 4.0])), [[0.5, 0.5]])
+    np.testing.assert_allclose(S.minmax_normalize(np.array([2.0, 4.0, 6.0])), [0.0, 0.5, 1.0])
 
 
 def test_resample_recovers_a_slow_sine(x64):
@@ -80,17 +82,17 @@ def test_emg_envelopes_scale_with_activation():
     key = jax.random.PRNGKey(0)
     fs = 1000.0
     levels = []
-    for a in (0.0, 0.2, 0.4, 1.0):
-        emg = human.synthesize_emg(key, arm, jnp.full(5000, a), fs)
+    for a in (0.0, 0.2, 0.4, 1.0):  # one length throughout: one compile per kernel
+        emg = human.synthesize_emg(key, arm, np.full(5000, a, np.float32), fs)
         levels.append(float(S.emg_envelope_levels(emg, fs)))
     rest, l2, l4, mvic = levels
     s2, s4 = (l2 - rest) / (mvic - rest), (l4 - rest) / (mvic - rest)
     assert abs(s2 - 0.2) < 0.02 and abs(s4 - 0.4) < 0.03
-    emg = human.synthesize_emg(key, arm, jnp.full(3000, 0.5), fs)
-    env = S.emg_envelope(emg, fs, pipeline="srivastava2025", mvic=arm.emg_mvic)
+    emg = human.synthesize_emg(key, arm, np.full(5000, 0.5, np.float32), fs)
+    env = np.asarray(S.emg_envelope(emg, fs, pipeline="srivastava2025", mvic=arm.emg_mvic))
     # RMS envelope over MVIC RMS amplitude = activation (the band-pass keeps nearly all of 20-450 Hz)
     assert env.shape == emg.shape
-    assert abs(float(jnp.median(env[500:-500])) - 0.5) < 0.05
+    assert abs(float(np.median(env[500:-500])) - 0.5) < 0.05
 
 
 @pytest.mark.parametrize("call,match", [
