@@ -57,6 +57,20 @@ def as_float_array(name: str, x, *, min_ndim: int = 0) -> jax.Array:
     return arr
 
 
+def to_device(x):
+    """A numpy (or nested-list) argument for a jitted kernel as a device array; JAX arrays, tracers, None and
+    Python scalars unchanged.
+
+    The kernels never receive numpy arrays: jit caches the transfer of a numpy argument by the object, and after
+    a switch of ``jax_enable_x64`` a cached float32 copy reaches an executable compiled for float64 (jax 0.10:
+    a lowering or runtime error). ``jax.device_put`` converts afresh (and compiles nothing, unlike
+    ``jnp.asarray``).
+    """
+    if x is None or isinstance(x, (jax.Array, jax.core.Tracer, bool, int, float)):
+        return x
+    return jax.device_put(np.asarray(x))
+
+
 def check_finite(name: str, x: jax.Array, where: jax.Array | np.ndarray | None = None) -> jax.Array:
     """Raise ValueError (concrete) or a runtime error (traced) if `x` has NaN/inf where `where` holds."""
     if is_concrete(x) and (where is None or is_concrete(where)):

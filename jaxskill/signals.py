@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.signal as sps
 
-from ._checks import as_float_array, check_choice, check_positive, is_concrete
+from ._checks import as_float_array, check_choice, check_positive, is_concrete, to_device
 
 __all__ = [
     "butter",
@@ -488,8 +488,8 @@ def savgol(x, window_length: int, polyorder: int, deriv: int = 0, delta: float =
     if n < w:
         raise ValueError(f"x has {n} samples along time, fewer than window_length = {w}.")
     # the weights depend on delta: computed here (numpy) and traced, so a new delta does not recompile
-    h = np.asarray(savgol_coeffs(w, polyorder, deriv, delta), x.dtype)
-    edge = np.asarray(_savgol_edge_matrix(w, polyorder, deriv, delta), x.dtype)
+    h = _coeffs(savgol_coeffs(w, polyorder, deriv, delta), x)
+    edge = _coeffs(_savgol_edge_matrix(w, polyorder, deriv, delta), x)
     return _savgol_kernel(x, h, edge, ax=ax)
 
 
@@ -563,10 +563,9 @@ def resample(x, fs_in: float, fs_out: float, *, axis: int | None = None, antiali
     return _resample_kernel(x, _coeffs(sos, x), fs_in, fs_out, ax=ax, padlen=padlen, n_out=n_out)
 
 
-def _coeffs(c: np.ndarray | None, x: jax.Array) -> np.ndarray | None:
-    """Designed coefficients in the signal's dtype, on the host: a float64 numpy argument would reach a kernel
-    traced inside another one (the caller's jit) as float64 even without x64, and fail to lower."""
-    return None if c is None else np.asarray(c, x.dtype)
+def _coeffs(c: np.ndarray | None, x: jax.Array) -> jax.Array | None:
+    """Designed coefficients in the signal's dtype, as a device array (see :func:`jaxskill._checks.to_device`)."""
+    return None if c is None else to_device(np.asarray(c, x.dtype))
 
 
 @functools.partial(jax.jit, static_argnames=("ax", "padlen", "n_out"))

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._checks import as_float_array, check_finite, is_concrete
+from .._checks import as_float_array, check_finite, is_concrete, to_device
 from .ols import fit_impedance
 
 __all__ = ["EmgStiffnessMap", "fit_emg_stiffness"]
@@ -57,7 +57,7 @@ def fit_emg_stiffness(S, K, mask=None) -> EmgStiffnessMap:
         raise ValueError(f"mask must have shape {S.shape} or {K.shape}, got {keep.shape}.")
     check_finite("S", S, xp.any(keep, axis=-1))
     check_finite("K", K, keep)
-    return _emg_map_kernel(S, K, keep)
+    return _emg_map_kernel(S, K, to_device(keep))
 
 
 @jax.jit

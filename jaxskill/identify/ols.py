@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from .._checks import as_float_array, check_choice, check_finite, check_positive, is_concrete
+from .._checks import as_float_array, check_choice, check_finite, check_positive, is_concrete, to_device
 
 __all__ = ["ImpedanceFit", "fit_impedance", "qc_gates"]
 
@@ -174,7 +174,7 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
         for name in ["force"] + used:
             check_finite(name, arrays[name], keep)
     floor = max(1.0 / max_cond**2, 100 * float(jnp.finfo(dtype).eps))
-    return _fit_kernel(arrays["force"], arrays["acc"], arrays["vel"], arrays["disp"], keep, floor, max_cond,
+    return _fit_kernel(arrays["force"], arrays["acc"], arrays["vel"], arrays["disp"], to_device(keep), floor, max_cond,
                        model=model, fit_offset=bool(fit_offset))
 
 
@@ -219,7 +219,7 @@ def qc_gates(fit: ImpedanceFit, force, disp, *, model: str = "mbk", mask=None,
     disp = as_float_array("disp", disp, min_ndim=1)
     if mask is not None:
         mask = np.asarray(mask, bool) if is_concrete(mask) else jnp.asarray(mask, bool)
-    return _qc_kernel(fit, force, disp, mask, min_peak_force, min_peak_disp, model=model)
+    return _qc_kernel(fit, force, disp, to_device(mask), min_peak_force, min_peak_disp, model=model)
 
 
 @functools.partial(jax.jit, static_argnames=("model",))

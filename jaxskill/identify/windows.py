@@ -21,7 +21,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .. import signals
-from .._checks import as_float_array, check_choice
+from .._checks import as_float_array, check_choice, to_device
 
 __all__ = ["detect_onsets", "extract_windows", "Windows", "PROTOCOLS", "perturbation_windows"]
 
@@ -92,7 +92,7 @@ def extract_windows(x, onset, start: int, length: int):
         raise ValueError(f"x must have a time axis and onset be 1-D, got shapes {np.shape(x)} and {np.shape(onset)}.")
     if not isinstance(length, (int, np.integer)) or not 1 <= length <= np.shape(x)[0]:
         raise ValueError(f"length must be an integer in [1, {np.shape(x)[0]}], got {length!r}.")
-    return _extract_kernel(x, onset, start, length=int(length))
+    return _extract_kernel(to_device(x), to_device(onset), start, length=int(length))
 
 
 @functools.partial(jax.jit, static_argnames=("length",))

@@ -34,7 +34,7 @@ import scipy.signal as sps
 from jaxtyping import Array, Float
 
 from .. import signals
-from .._checks import as_float_array
+from .._checks import as_float_array, to_device
 
 __all__ = [
     "HumanArm",
@@ -149,10 +149,12 @@ def _subject(height, body_mass, k_scale, b_scale, coupling, emg_mvic, emg_share,
         upper_arm_mass=0.028 * body_mass,
         forearm_mass=0.016 * body_mass,
         hand_mass=0.006 * body_mass,
-        k_rest=jnp.asarray(_K_REST) * k_scale,
-        k_gain=jnp.asarray(_K_GAIN) * k_scale,
-        b_rest=jnp.asarray(_B_REST) * b_scale,
-        b_gain=jnp.asarray(_B_GAIN) * b_scale,
+        # copies: sample_population traces this, and jit caches a module-level numpy constant by the object,
+        # which after a switch of jax_enable_x64 would bring float32 values into a float64 program
+        k_rest=jnp.asarray(_K_REST.copy()) * k_scale,
+        k_gain=jnp.asarray(_K_GAIN.copy()) * k_scale,
+        b_rest=jnp.asarray(_B_REST.copy()) * b_scale,
+        b_gain=jnp.asarray(_B_GAIN.copy()) * b_scale,
         coupling=coupling,
         emg_mvic=emg_mvic,
         emg_share=emg_share,
@@ -451,8 +453,9 @@ def synthesize_emg(key, arm: HumanArm, activation, fs: float, *, mains: float = 
         raise ValueError(f"activation must be 1-D (T,), got shape {activation.shape}.")
     sos, gain = _unit_noise_filter(fs)
     # 2 pi mains on the host (float64), as before the kernel; fs, gain and mains are traced
-    # sos in the activation's dtype on the host (a float64 numpy argument fails to lower inside a caller's jit)
-    return _synthesize_emg_kernel(key, arm, activation, np.asarray(sos, activation.dtype), gain, fs, 2 * np.pi * mains)
+    # sos in the activation's dtype, as a device array (see jaxskill._checks.to_device)
+    return _synthesize_emg_kernel(key, arm, activation, to_device(np.asarray(sos, activation.dtype)), gain, fs,
+                                  2 * np.pi * mains)
 
 
 @jax.jit  # (not filter_jit: fs, gain and omega are Python floats that must be traced, not static)

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from .._checks import check_positive
+from .._checks import check_positive, to_device
 
 __all__ = ["Schedule", "sin2_schedule", "force_pulse_schedule", "sin2_profile", "random_directions"]
 
@@ -52,7 +52,7 @@ class Schedule(eqx.Module):
 
 def sin2_profile(t, amplitude: float, active: float, y0: float = 0.0):
     """Zhang et al. 2025 eq. 11 on ``0 <= t <= active``, zero outside: ``y0 + (A - y0) sin^2(pi t / active)``."""
-    return _sin2_profile_kernel(t, amplitude, active, y0)
+    return _sin2_profile_kernel(to_device(t), amplitude, active, y0)
 
 
 @jax.jit
