@@ -565,7 +565,7 @@ def resample(x, fs_in: float, fs_out: float, *, axis: int | None = None, antiali
 
 def _coeffs(c: np.ndarray | None, x: jax.Array) -> jax.Array | None:
     """Designed coefficients in the signal's dtype, as a device array (see :func:`jaxskill._checks.to_device`)."""
-    return None if c is None else to_device(np.asarray(c, x.dtype))
+    return None if c is None else cast(jax.Array, to_device(np.asarray(c, x.dtype)))
 
 
 @functools.partial(jax.jit, static_argnames=("ax", "padlen", "n_out"))

@@ -85,6 +85,7 @@ def test_trial_simulation_force_satisfies_hand_dynamics(x64):
     pred = (np.asarray(rec.truth_M) @ a.T + np.asarray(rec.truth_B) @ v.T + np.asarray(rec.truth_K) @ x.T).T
     inner = slice(5, -5)
     assert np.max(np.abs(f - pred)[inner]) < 0.02 * np.max(np.abs(f))
+    assert rec.emg is not None and rec.joint_angles is not None
     assert rec.emg.shape == (3000, 8) and rec.joint_angles.shape == (3000, 5)
 
 

@@ -17,8 +17,8 @@ activation), and its diagonal M, D, K over six static poses lie inside Srivastav
 
 Coordinates: shoulder at the origin, x forward, y to the subject's left, z up; a right arm.
 
-The public functions check their inputs on the host and run one jitted kernel (``eqx.filter_jit``: the
-:class:`HumanArm` fields and scalar levels are traced, so a new subject or level does not recompile).
+The public functions check their inputs on the host and run one jitted kernel (the :class:`HumanArm` fields,
+postures, co-contraction levels and rates are traced, so a new subject or level does not recompile).
 """
 
 from __future__ import annotations
