@@ -175,7 +175,8 @@ def _window_config(rec, protocol: str | None, overrides: dict) -> tuple:
     if rec.event_time is None:
         raise ValueError("rec has no perturbation events (event_time/axis/sign); detect them with "
                          "detect_onsets and attach them, or pass a recording with events.")
-    return tuple(sorted(cfg.items()))
+    # Python floats: static under filter_jit (a numpy scalar would be traced)
+    return tuple(sorted((k, None if v is None else float(v)) for k, v in cfg.items()))
 
 
 def _windows(rec, discard, cfg_items: tuple, project: bool) -> Windows:

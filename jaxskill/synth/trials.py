@@ -177,8 +177,9 @@ def simulate_perturbation_trial(key, arm: HumanArm, q, cocontraction, schedule, 
             deviation of a mass-spring-damper whose ``M, B, K`` follow the posture along the path
             (:func:`path_impedance`, evaluated at 20 Hz and interpolated). The ground-truth fields then hold
             the impedance at the start posture.
-        along_path: :func:`path_impedance` of ``path``, if already computed (compute it in its own jitted
-            call: compiled together with the simulation, XLA:CPU of jaxlib 0.10.2 was seen to hang).
+        along_path: :func:`path_impedance` of ``path``, if already computed; otherwise it is computed here in
+            its own jitted call, apart from the simulation's (compiled together, XLA:CPU of jaxlib 0.10.2 was
+            seen to hang; under the caller's own jit they are compiled together anyway: pass it then).
 
     Steps (one jitted program per schedule shape/kind, rig, noise and ``emg_fs``; the subject, posture and
     level are traced): :func:`_hand_impedance`, :func:`_activation_drift`, :func:`_bandlimited_tremor`,
