@@ -222,6 +222,8 @@ def _population_kernel(key, *, n: int, n_channels: int) -> HumanArm:
 
 
 def _rot(axis: int, angle):
+    """The elementary rotation about ``axis`` by ``angle`` (rad), written out so that it traces, vmaps over
+    postures and differentiates (pytransform3d, the tests' reference for the kinematics, is numpy)."""
     c, s = jnp.cos(angle), jnp.sin(angle)
     one, zero = jnp.ones_like(c), jnp.zeros_like(c)
     if axis == 0:
