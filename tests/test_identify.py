@@ -52,6 +52,11 @@ def test_fit_impedance_jit_vmap_grad():
     # program, not the backward pass op by op)
     g = jax.jit(jax.grad(lambda s: jnp.sum(I.fit_impedance(s * f, a, v, e).K)))(1.0)
     np.testing.assert_allclose(g, np.sum(np.asarray(fit.K)), rtol=1e-3)
+    # under the caller's jit a NaN still stops the fit (the check travels with the data the kernel reads)
+    bad = f.copy()
+    bad[1, 3] = np.nan
+    with pytest.raises(Exception, match="non-finite"):
+        jax.block_until_ready(jax.jit(lambda *x: I.fit_impedance(*x).K)(bad, a, v, e))
 
 
 def test_singular_windows_are_flagged_not_crashing():

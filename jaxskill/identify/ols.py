@@ -159,8 +159,11 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
         if all(is_concrete(arrays[name]) for name in ["force"] + used):
             for name in ["force"] + used:
                 check_finite(name, arrays[name])
-        else:  # under jit: one pass (NaN and inf survive the sum); the message names all candidates
-            check_finite("force/acc/vel/disp", sum((arrays[name] for name in used), arrays["force"]))
+        else:  # under jit: one pass (NaN and inf survive the sum); the message names all candidates. The check
+            # is tied to the force the kernel reads, or XLA would drop it as unused
+            total = sum((arrays[name] for name in used), arrays["force"])
+            arrays["force"] = eqx.error_if(arrays["force"], ~jnp.all(jnp.isfinite(total)),
+                                           "force/acc/vel/disp contain non-finite values (NaN or inf).")
         keep = None
     else:
         try:
@@ -172,7 +175,7 @@ def fit_impedance(force, acc, vel, disp, *, model: str = "mbk", mask=None, fit_o
             raise ValueError(f"mask must have (or broadcast to) the shape of force {shape}, "
                              f"got {np.shape(mask)}.") from None
         for name in ["force"] + used:
-            check_finite(name, arrays[name], keep)
+            arrays[name] = check_finite(name, arrays[name], keep)  # traced: the error travels with the array
     floor = max(1.0 / max_cond**2, 100 * float(jnp.finfo(dtype).eps))
     return _fit_kernel(arrays["force"], arrays["acc"], arrays["vel"], arrays["disp"], to_device(keep), floor, max_cond,
                        model=model, fit_offset=bool(fit_offset))
