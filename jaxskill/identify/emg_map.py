@@ -55,8 +55,8 @@ def fit_emg_stiffness(S, K, mask=None) -> EmgStiffnessMap:
         keep = xp.broadcast_to(keep[..., None], K.shape)
     if keep.shape != K.shape:
         raise ValueError(f"mask must have shape {S.shape} or {K.shape}, got {keep.shape}.")
-    check_finite("S", S, xp.any(keep, axis=-1))
-    check_finite("K", K, keep)
+    S = check_finite("S", S, xp.any(keep, axis=-1))  # traced: the error travels with the array
+    K = check_finite("K", K, keep)
     return _emg_map_kernel(S, K, to_device(keep))
 
 
