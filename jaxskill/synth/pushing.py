@@ -10,6 +10,8 @@ subject's K = T_K S + K0), so it is low near the targets and high while pushing,
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -69,21 +71,48 @@ def pushing_demonstrations(key, n_demos: int = 15, *, dt: float = 0.01, emg_fs: 
     arm = human.default_subject() if arm is None else arm
     nominal = np.array([s[1] for s in _PUSH_SEGMENTS])
     n_max = int(np.ceil(nominal.sum() * (1 + 2 * jitter) / dt)) + 1
-    k_ref, k_demos = jax.random.split(key)
+    k_ref, draws = _draws(key, int(n_demos), n_max)
     # the posture goes in as an argument: a NumPy constant captured inside the jit would be cached by JAX
     # with the dtype of that first trace and come back from later jnp.asarray calls (float64 after x64 is off)
-    t_k, k0, rest_lvl, mvic_lvl = protocols.demonstrator(k_ref, arm, jnp.asarray(human.POSTURE_ZHANG2025), emg_fs)
-    t_k, k0 = t_k[0], k0[0]  # the push is along X
-    out = [_one_push(k, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl)
-           for k in jax.random.split(k_demos, n_demos)]
-    stack = lambda i: jnp.stack([o[i] for o in out])  # noqa: E731
+    t_k, k0, rest_lvl, mvic_lvl = protocols.demonstrator(k_ref, arm, _to_jax(human.POSTURE_ZHANG2025), emg_fs)
+    t_k, k0 = np.asarray(t_k)[0], np.asarray(k0)[0]  # the push is along X
+    out = [_one_push(k_emg, 1 + jitter * np.asarray(scale), np.asarray(noise_f), np.asarray(noise_x), arm, dt,
+                     emg_fs, n_max, t_k, k0, rest_lvl, mvic_lvl) for k_emg, scale, noise_f, noise_x in draws]
+    stack = lambda i: _to_jax(np.stack([o[i] for o in out]))  # noqa: E731
     return Demonstrations(stack(0), stack(1), stack(2), stack(3), stack(4), stack(5), stack(6), float(dt))
 
 
-def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
-    k_dur, k_emg, k_force, k_pos = jax.random.split(key, 4)
+def _to_jax(a) -> jax.Array:
+    """A host array on the device in its canonical dtype, without a compilation (``jnp.asarray`` of a
+    NumPy array without a dtype compiles a conversion per shape)."""
+    dtype = jax.dtypes.canonicalize_dtype(np.asarray(a).dtype)
+    return jnp.asarray(np.asarray(a, dtype), dtype)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _draws(key, n_demos: int, n_max: int):
+    """Every random draw of :func:`pushing_demonstrations` in one program (op by op they compiled ~20
+    small ones): the demonstrator's key and, per demonstration, a tuple of its sEMG key, the
+    segment-duration factors in ``[-1, 1)`` ``(S,)``, the force noise ``(n_max,)`` and the camera noise
+    ``(n_max, 2)`` (unit normals). A Python loop, not vmap: the very draws of one call per demonstration,
+    returned as separate arrays so the host needs no indexing program."""
+    k_ref, k_demos = jax.random.split(key)
+    out = []
+    for k in jax.random.split(k_demos, n_demos):
+        k_dur, k_emg, k_force, k_pos = jax.random.split(k, 4)
+        out.append((k_emg, jax.random.uniform(k_dur, (len(_PUSH_SEGMENTS),), minval=-1, maxval=1),
+                    jax.random.normal(k_force, (n_max,)), jax.random.normal(k_pos, (n_max, 2))))
+    return k_ref, tuple(out)
+
+
+_min_jerk = jax.jit(minimum_jerk)  # one program per padded length (op by op it compiled 7)
+
+
+def _one_push(k_emg, scale, noise_f, noise_x, arm, dt, emg_fs, n_max, t_k, k0, rest_lvl, mvic_lvl):
+    """One demonstration on the host (NumPy), from its draws (:func:`_draws`): ``scale`` ``(S,)`` the
+    duration factors, ``noise_f`` ``(n_max,)`` and ``noise_x`` ``(n_max, 2)`` unit normals; ``t_k``, ``k0``
+    the X map. Returns the padded fields of :class:`Demonstrations` as NumPy arrays."""
     nominal = np.array([s[1] for s in _PUSH_SEGMENTS])
-    scale = 1 + jitter * np.asarray(jax.random.uniform(k_dur, (len(nominal),), minval=-1, maxval=1))
     durations = nominal * scale
     edges = np.concatenate([[0.0], np.cumsum(durations)])
     n = int(round(edges[-1] / dt)) + 1
@@ -95,7 +124,7 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     # every JAX call below sees the padded length n_max, not this demonstration's n: one compilation for all
     # of them (per-length compilations took most of the function's time: 50 s against 9.5 s for 15 demos)
     on_padded = lambda a: np.concatenate([a, np.zeros((n_max - n,) + a.shape[1:])])  # noqa: E731
-    pos2 = starts[seg] + (ends[seg] - starts[seg]) * np.asarray(minimum_jerk(jnp.asarray(on_padded(u))))[:n, None]
+    pos2 = starts[seg] + (ends[seg] - starts[seg]) * np.asarray(_min_jerk(_to_jax(on_padded(u))))[:n, None]
     vel2 = np.gradient(pos2, dt, axis=0)
     pos, vel = pos2[:, 0], vel2[:, 0]
     acc = np.gradient(vel, dt)
@@ -112,15 +141,14 @@ def _one_push(key, arm, dt, emg_fs, jitter, n_max, t_k, k0, rest_lvl, mvic_lvl):
     n_e = int(round((n_max - 1) * dt * emg_fs)) + 1
     t_e = np.arange(n_e) / emg_fs
     act = np.interp(t_e + 0.2, t, act_target)
-    s_level, act_smooth = human.emg_stiffness_level(k_emg, arm, jnp.asarray(act), emg_fs, rest_lvl, mvic_lvl)
-    stiff = np.interp(t, t_e, np.asarray(t_k * s_level + k0))
-    stiff_true = np.interp(t, t_e, np.asarray(t_k * act_smooth + k0))
+    s_level, act_smooth = human.emg_stiffness_level(k_emg, arm, _to_jax(act), emg_fs, rest_lvl, mvic_lvl)
+    # in NumPy, in the dtype of the map (as the same two ops in JAX)
+    stiff = np.interp(t, t_e, t_k * np.asarray(s_level) + k0)
+    stiff_true = np.interp(t, t_e, t_k * np.asarray(act_smooth) + k0)
     # the force sensor and the camera are noisy
-    force = force + 0.1 * np.asarray(jax.random.normal(k_force, (n_max,)))[:n]
-    pos2 = pos2 + 5e-4 * np.asarray(jax.random.normal(k_pos, (n_max, 2)))[:n]
+    force = force + 0.1 * noise_f[:n]
+    pos2 = pos2 + 5e-4 * noise_x[:n]
     pad = lambda a: np.concatenate([a, np.repeat(a[-1:], n_max - n, axis=0)])  # noqa: E731
     mask = np.arange(n_max) < n
     bounds = np.round(edges / dt).astype(np.int32)
-    return (jnp.asarray(pad(pos2)), jnp.asarray(pad(vel2)), jnp.asarray(pad(stiff[:, None])),
-            jnp.asarray(pad(force[:, None])), jnp.asarray(mask), jnp.asarray(bounds),
-            jnp.asarray(pad(stiff_true[:, None])))
+    return pad(pos2), pad(vel2), pad(stiff[:, None]), pad(force[:, None]), mask, bounds, pad(stiff_true[:, None])
