@@ -73,7 +73,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from .._checks import check_choice
+from .._checks import check_choice, is_concrete
 
 __all__ = ["WaterDemos", "water_lifting_demonstrations", "lift_stiffness", "PHASES", "PRIMITIVES",
            "PHASE_PRIMITIVE", "NOMINAL_DURATIONS", "LOADS", "SEED_LOADS", "BASE_STIFFNESS"]
@@ -177,21 +177,39 @@ class WaterDemos(eqx.Module):
 
     def observations(self) -> Float[Array, "N T 8"]:
         """The paper's 8-dimensional observations: the 7 joint angles then the stiffness indicator."""
-        return jnp.concatenate([self.q, self.stiffness[..., None]], axis=-1)
+        return _observations(self.q, self.stiffness)
 
     def aligned(self) -> Float[Array, "N L 8"]:
         """Every demonstration's observations resampled on the canonical axis through its true warp."""
-        from ..align import apply_warp
-
-        return jax.vmap(lambda x, w, n: apply_warp(x, w, x_len=n))(self.observations(), self.warps, self.lengths)
+        return _aligned(self.q, self.stiffness, self.warps, self.lengths)
 
     def segment_boundaries(self) -> Int[Array, "N S1"]:
         """Boundaries of the segments (maximal runs of phases with one primitive): ``(N, S + 1)``."""
-        return self.boundaries[:, _segment_starts(self.primitives)]
+        return _take_columns(self.boundaries, _segment_starts(self.primitives))
 
     def canonical_segment_boundaries(self) -> Int[Array, " S1"]:
         """The segment boundaries on the canonical axis: ``(S + 1,)`` (the last is ``L``)."""
-        return self.canonical_boundaries[_segment_starts(self.primitives)]
+        return _take_columns(self.canonical_boundaries, _segment_starts(self.primitives))
+
+
+# the methods' array work as one program each (op by op, aligned() alone compiled ~20 small ones)
+@jax.jit
+def _observations(q, stiffness):
+    return jnp.concatenate([q, stiffness[..., None]], axis=-1)
+
+
+@jax.jit
+def _aligned(q, stiffness, warps, lengths):
+    from ..align import apply_warp
+
+    return jax.vmap(lambda x, w, n: apply_warp(x, w, x_len=n))(_observations(q, stiffness), warps, lengths)
+
+
+def _take_columns(a, idx: np.ndarray):
+    """``a[..., idx]``: on the host for a concrete ``a`` (no program), else in JAX."""
+    if not is_concrete(a):
+        return a[..., idx]
+    return _to_jax(np.asarray(a)[..., idx])
 
 
 def _segment_starts(primitives) -> np.ndarray:
@@ -384,7 +402,7 @@ def water_lifting_demonstrations(key, n_demos: int = 6, *, load: str | Sequence[
     uni, nrm = (np.asarray(a, dtype=float) for a in _draws(key, n_demos, n_max))
     out = [_one_demo(uni[i], nrm[i], loads[i], fs, jitter, joint_noise, stiffness_noise, c_edges, n_canon, n_max)
            for i in range(n_demos)]
-    stack = lambda j, dtype=None: jnp.asarray(np.stack([o[j] for o in out]), dtype)  # noqa: E731
+    stack = lambda j: _to_jax(np.stack([o[j] for o in out]))  # noqa: E731
     n_phase = len(PHASES)
     lengths = np.array([o[2][-1] for o in out])
     t = np.arange(n_max)
@@ -393,12 +411,18 @@ def water_lifting_demonstrations(key, n_demos: int = 6, *, load: str | Sequence[
     mask = t[None, :] < lengths[:, None]
     phase = np.where(mask, phase, -1)
     labels = np.where(mask, np.asarray(PHASE_PRIMITIVE)[np.maximum(phase, 0)], -1)
-    return WaterDemos(q=stack(0), stiffness=stack(1), lengths=jnp.asarray(lengths, jnp.int32),
-                      mask=jnp.asarray(mask), labels=jnp.asarray(labels, jnp.int32),
-                      phases=jnp.asarray(phase, jnp.int32), boundaries=jnp.asarray(bounds, jnp.int32),
-                      primitives=jnp.asarray(PHASE_PRIMITIVE, jnp.int32), warps=stack(3),
-                      canonical_boundaries=jnp.asarray(canon_b, jnp.int32),
-                      payload=jnp.asarray(np.array([LOADS[name] for name in loads])), loads=loads, fs=fs)
+    i32 = lambda a: _to_jax(np.asarray(a, np.int32))  # noqa: E731
+    return WaterDemos(q=stack(0), stiffness=stack(1), lengths=i32(lengths), mask=_to_jax(mask), labels=i32(labels),
+                      phases=i32(phase), boundaries=i32(bounds), primitives=i32(PHASE_PRIMITIVE), warps=stack(3),
+                      canonical_boundaries=i32(canon_b), payload=_to_jax(np.array([LOADS[name] for name in loads])),
+                      loads=loads, fs=fs)
+
+
+def _to_jax(a: np.ndarray) -> jax.Array:
+    """A host array on the device in its canonical dtype (float32 unless x64 is on), without a compilation
+    (``jnp.asarray`` of a NumPy array without a matching dtype compiles a conversion per shape)."""
+    dtype = jax.dtypes.canonicalize_dtype(a.dtype)
+    return jnp.asarray(np.asarray(a, dtype), dtype)
 
 
 _N_UNIFORM, _N_NORMAL = 11, 4  # per demonstration, besides the noise
