@@ -57,7 +57,7 @@ import numpy as np
 
 from .import_report import ImportReport, StreamInfo
 from .options import ImportOptions
-from .recording import Recording
+from .recording import Recording, to_device
 
 # Stream names that fill a Recording field; any other stream goes to ``ImportReport.extra``.
 _ROLES = ("position", "force", "joint_angles", "emg", "command")
@@ -197,9 +197,9 @@ def _events_in_span(events: tuple, start: float, end: float, where: str) -> tupl
         raise ValueError(f"{where}: none of the {et.size} perturbation event(s) from {esrc} lies in the "
                          f"common span [0, {end - start:.6g}] s (onsets relative to t0: "
                          f"{[round(float(x), 4) for x in et[:5]]}...).")
-    fields = dict(event_time=jnp.asarray(et[inside], jnp.result_type(float)),
-                  event_axis=jnp.asarray(np.asarray(ea)[inside], jnp.int32),
-                  event_sign=jnp.asarray(np.asarray(es)[inside], jnp.int32))
+    fields = dict(event_time=to_device(et[inside], jnp.result_type(float)),
+                  event_axis=to_device(np.asarray(ea)[inside], np.int32),
+                  event_sign=to_device(np.asarray(es)[inside], np.int32))
     return fields, info
 
 
@@ -249,7 +249,7 @@ def _assemble(streams: dict[str, _Stream], options: ImportOptions, *, source: st
         _shift(s.info, start)
     ev_fields, ev_info = ({}, None) if events is None else _events_in_span(events, start, end, where)
     dtype = jnp.result_type(float)
-    arrays = {k: jnp.asarray(v, dtype) for k, v in fields.items()}
+    arrays = {k: to_device(v, dtype) for k, v in fields.items()}
     rec = Recording(**arrays, fs=rate, emg_fs=efs, protocol=options.protocol, **ev_fields)
     report = ImportReport(source=str(source), t0=float(start) + t_base, fs=rate,
                           clock=clock if options.fs is None else "fs", emg_fs=efs,

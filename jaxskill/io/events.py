@@ -10,7 +10,7 @@ import numpy as np
 
 from .clock import _check_exists
 from .import_report import ImportReport
-from .recording import Recording
+from .recording import Recording, to_device
 
 __all__ = ["read_events", "with_events"]
 
@@ -76,8 +76,8 @@ def with_events(rec: Recording, report: ImportReport, onset, axis, sign, *, sour
     report.events = {"source": str(source), "n": int(inside.sum()), "dropped": [float(x) for x in et[~inside]]}
     dtype = jnp.result_type(float)
     rec = eqx.tree_at(lambda r: (r.event_time, r.event_axis, r.event_sign), rec,
-                      (jnp.asarray(et[inside], dtype), jnp.asarray(np.asarray(axis)[inside], jnp.int32),
-                       jnp.asarray(np.asarray(sign)[inside], jnp.int32)), is_leaf=lambda x: x is None)
+                      (to_device(et[inside], dtype), to_device(np.asarray(axis)[inside], np.int32),
+                       to_device(np.asarray(sign)[inside], np.int32)), is_leaf=lambda x: x is None)
     if protocol is not None and protocol != rec.protocol:
         rec = Recording(**{f.name: getattr(rec, f.name) for f in dataclasses.fields(rec) if f.name != "protocol"},
                         protocol=protocol)

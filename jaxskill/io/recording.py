@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -219,8 +220,12 @@ def _to_recording(fields: dict, protocol: str) -> Recording:
     if "emg_time" in fields:
         conv["emg_fs"] = _rate(np.asarray(fields["emg_time"]))
     for k, v in fields.items():
-        if k in ("event_axis", "event_sign"):
-            conv[k] = jnp.asarray(v.astype(np.int32))
-        else:
-            conv[k] = jnp.asarray(v, dtype=jnp.result_type(float))
+        conv[k] = to_device(v, np.int32 if k in ("event_axis", "event_sign") else jnp.result_type(float))
     return Recording(**conv, protocol=protocol)
+
+
+def to_device(a, dtype) -> jax.Array:
+    """Host data as a JAX array of ``dtype``, cast on the host: ``jnp.asarray(a, dtype)`` of a NumPy array of
+    another dtype compiles a conversion program per shape, a matching one none."""
+    a = np.asarray(a, dtype)
+    return jnp.asarray(a, a.dtype)
