@@ -46,6 +46,18 @@ import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from ._checks import as_float_array, is_concrete
+from ._control_checks import (
+    _check_sign,
+    _diag_gain,
+    _dtype,
+    _gain,
+    _host,
+    _jacobian,
+    _kernel,
+    _precheck,
+    _scalar,
+    _shaped,
+)
 
 __all__ = ["damped_pinv", "admittance_damping", "admittance_step", "joint_stiffness_matrix",
            "joint_damping_matrix", "joint_impedance_torque", "cartesian_impedance_torque",
@@ -57,79 +69,6 @@ _SERIES_S2 = 1e-4
 # cos(theta) below which the rotation axis is read from the symmetric part of R (near pi the
 # antisymmetric part, ~sin(theta), has lost its relative precision).
 _NEAR_PI_COS = -0.5
-
-
-# ---------------------------------------------------------------------------------------------------
-# input checks
-
-
-def _dtype(*arrays) -> jnp.dtype:
-    return jnp.result_type(*arrays)
-
-
-def _shaped(name: str, x, shape: tuple, dtype) -> jax.Array:
-    """``x`` as a ``dtype`` array of exactly ``shape`` (ValueError naming both shapes otherwise)."""
-    arr = as_float_array(name, x)
-    if arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}.")
-    return arr.astype(dtype)
-
-
-def _jacobian(jac) -> jax.Array:
-    jac = as_float_array("jac", jac)
-    if jac.ndim != 2 or 0 in jac.shape:
-        raise ValueError(f"jac must be a 2-D (m, n) matrix (task rows, joint columns), got shape {jac.shape}.")
-    return jac
-
-
-def _check_sign(name: str, g: jax.Array, *, strict: bool) -> jax.Array:
-    """Non-negative (``strict``: positive) entries; a 2-D gain needs a PSD (PD) symmetric part.
-
-    Concrete values raise ValueError. Traced ones go through ``eqx.error_if``; for a traced matrix only
-    its diagonal is tested (a cheap necessary condition: no eigendecomposition in the control loop).
-    """
-    word = "positive" if strict else "non-negative"
-    if is_concrete(g):
-        a = np.asarray(g, np.float64)
-        if a.ndim == 2:
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"{name} must be finite, got {a}.")
-            eig = np.linalg.eigvalsh(0.5 * (a + a.T))
-            # a PSD matrix built in floating point (e.g. J^T K J) may show eigenvalues of -eps * scale
-            tol = 1e-6 * max(1.0, float(np.max(np.abs(eig))))
-            ok = eig.min() > 0 if strict else eig.min() >= -tol
-            if not ok:
-                kind = "positive-definite" if strict else "positive semi-definite"
-                raise ValueError(f"{name} must have a {kind} symmetric part, got eigenvalues {eig}.")
-        elif not np.all(a > 0 if strict else a >= 0):  # also rejects NaN
-            raise ValueError(f"{name} must be {word} and finite, got {a}.")
-        return g
-    entries = jnp.diagonal(g) if g.ndim == 2 else g
-    bad = ~(entries > 0) if strict else ~(entries >= 0)
-    return eqx.error_if(g, jnp.any(bad), f"{name} must be {word} (and finite).")
-
-
-def _scalar(name: str, x, dtype, *, strict: bool) -> jax.Array:
-    arr = as_float_array(name, x)
-    if arr.ndim != 0:
-        raise ValueError(f"{name} must be a scalar, got shape {arr.shape}.")
-    return _check_sign(name, arr.astype(dtype), strict=strict)
-
-
-def _gain(name: str, g, d: int, dtype, *, strict: bool = False) -> jax.Array:
-    """A gain for a ``d``-vector: scalar (isotropic), ``(d,)`` (diagonal) or ``(d, d)`` (full matrix)."""
-    arr = as_float_array(name, g)
-    if arr.shape not in ((), (d,), (d, d)):
-        raise ValueError(f"{name} must have shape (), ({d},) or ({d}, {d}), got {arr.shape}.")
-    return _check_sign(name, arr.astype(dtype), strict=strict)
-
-
-def _diag_gain(name: str, g, m: int, dtype, per: str = "task axis") -> jax.Array:
-    """A diagonal gain: scalar or ``(m,)`` (one entry per ``per``), non-negative."""
-    arr = as_float_array(name, g)
-    if arr.shape not in ((), (m,)):
-        raise ValueError(f"{name} must have shape () or ({m},) (one entry per {per}), got {arr.shape}.")
-    return _check_sign(name, arr.astype(dtype), strict=False)
 
 
 def _apply(gain: jax.Array, v: jax.Array) -> jax.Array:
@@ -159,8 +98,14 @@ def damped_pinv(jac, damping=1e-3) -> Float[Array, "n m"]:
     Returns:
         ``(n, m)`` matrix.
     """
+    jac, damping = _host("jac", jac), _host("damping", damping)
+    return _damped_pinv(jac, damping, checked=_precheck(damping=(damping, False)))
+
+
+@_kernel()
+def _damped_pinv(jac, damping, checked):
     jac = _jacobian(jac)
-    damping = _scalar("damping", damping, jac.dtype, strict=False)
+    damping = _scalar("damping", damping, jac.dtype, strict=False, checked=checked)
     # J^T A^-1 = (A^-1 J)^T because A = J J^T + damping I is symmetric
     return _gram_solve(jac, damping, jac).T
 
@@ -191,6 +136,13 @@ def admittance_damping(stiffness, ratio, mass) -> Array:
     Returns:
         ``B_d`` in N s/m (N m s/rad), of the broadcast shape.
     """
+    stiffness, ratio, mass = _host("stiffness", stiffness), _host("ratio", ratio), _host("mass", mass)
+    checked = _precheck(stiffness=(stiffness, False), ratio=(ratio, True), mass=(mass, True))
+    return _admittance_damping(stiffness, ratio, mass, checked=checked)
+
+
+@_kernel()
+def _admittance_damping(stiffness, ratio, mass, checked):
     stiffness = as_float_array("stiffness", stiffness)
     ratio = as_float_array("ratio", ratio)
     mass = as_float_array("mass", mass)
@@ -204,9 +156,9 @@ def admittance_damping(stiffness, ratio, mass) -> Array:
             raise ValueError(f"{name} must be a scalar or have shape {stiffness.shape} (the shape of "
                              f"stiffness), got {arr.shape}.") from None
     dtype = _dtype(stiffness, ratio, mass)
-    stiffness = _check_sign("stiffness", stiffness.astype(dtype), strict=False)
-    ratio = _check_sign("ratio", ratio.astype(dtype), strict=True)
-    mass = _check_sign("mass", mass.astype(dtype), strict=True)
+    stiffness = _check_sign("stiffness", stiffness.astype(dtype), strict=False, checked=checked)
+    ratio = _check_sign("ratio", ratio.astype(dtype), strict=True, checked=checked)
+    mass = _check_sign("mass", mass.astype(dtype), strict=True, checked=checked)
     return 2.0 * ratio * jnp.sqrt(stiffness * mass)
 
 
@@ -231,6 +183,14 @@ def admittance_step(x, x_des, xdot_des, f_ext, stiffness, damping, dt):
     Returns:
         ``(x_next, xdot)``: the next commanded position ``(d,)`` and the velocity ``(d,)`` used.
     """
+    args = [_host(n, v) for n, v in (("x", x), ("x_des", x_des), ("xdot_des", xdot_des), ("f_ext", f_ext),
+                                     ("stiffness", stiffness), ("damping", damping), ("dt", dt))]
+    checked = _precheck(stiffness=(args[4], False), damping=(args[5], True), dt=(args[6], True))
+    return _admittance_step(*args, checked=checked)
+
+
+@_kernel()
+def _admittance_step(x, x_des, xdot_des, f_ext, stiffness, damping, dt, checked):
     x = as_float_array("x", x)
     if x.ndim != 1:
         raise ValueError(f"x must have shape (d,), got {x.shape}.")
@@ -243,9 +203,9 @@ def admittance_step(x, x_des, xdot_des, f_ext, stiffness, damping, dt):
     x_des = _shaped("x_des", x_des, (d,), dtype)
     xdot_des = _shaped("xdot_des", xdot_des, (d,), dtype)
     f_ext = _shaped("f_ext", f_ext, (d,), dtype)
-    k = _gain("stiffness", stiffness, d, dtype)
-    b = _gain("damping", damping, d, dtype, strict=True)
-    dt = _scalar("dt", dt, dtype, strict=True)
+    k = _gain("stiffness", stiffness, d, dtype, checked=checked)
+    b = _gain("damping", damping, d, dtype, strict=True, checked=checked)
+    dt = _scalar("dt", dt, dtype, strict=True, checked=checked)
     rhs = f_ext - _apply(k, x - x_des)
     xdot = xdot_des + (jnp.linalg.solve(b, rhs) if b.ndim == 2 else rhs / b)
     return x + dt * xdot, xdot
@@ -265,8 +225,14 @@ def joint_stiffness_matrix(jac, k) -> Float[Array, "n n"]:
     Returns:
         ``(n, n)`` joint stiffness (N m/rad).
     """
+    jac, k = _host("jac", jac), _host("k", k)
+    return _joint_stiffness_matrix(jac, k, checked=_precheck(k=(k, False)))
+
+
+@_kernel()
+def _joint_stiffness_matrix(jac, k, checked):
     jac = _jacobian(jac)
-    k = _diag_gain("k", k, jac.shape[0], jac.dtype)
+    k = _diag_gain("k", k, jac.shape[0], jac.dtype, checked=checked)
     return (jac.T * k) @ jac
 
 
@@ -287,10 +253,16 @@ def joint_damping_matrix(jac, k, sigma) -> Float[Array, "n n"]:
         ``(n, n)`` joint damping (N m s/rad). Its gradient w.r.t. ``k`` is infinite where ``k = 0`` and
         ``sigma > 0`` (square root), as for :func:`joint_impedance_torque`.
     """
+    jac, k, sigma = _host("jac", jac), _host("k", k), _host("sigma", sigma)
+    return _joint_damping_matrix(jac, k, sigma, checked=_precheck(k=(k, False), sigma=(sigma, False)))
+
+
+@_kernel()
+def _joint_damping_matrix(jac, k, sigma, checked):
     jac = _jacobian(jac)
     m = jac.shape[0]
-    k = _diag_gain("k", k, m, jac.dtype)
-    sigma = _diag_gain("sigma", sigma, m, jac.dtype)
+    k = _diag_gain("k", k, m, jac.dtype, checked=checked)
+    sigma = _diag_gain("sigma", sigma, m, jac.dtype, checked=checked)
     return (jac.T * (sigma * jnp.sqrt(k))) @ jac
 
 
@@ -318,6 +290,14 @@ def joint_impedance_torque(q, qdot, q_des, xdot_des, jac, k, sigma, f_ff=None, t
     Returns:
         ``(n,)`` commanded joint torque (N m).
     """
+    names = ("q", "qdot", "q_des", "xdot_des", "jac", "k", "sigma", "f_ff", "tau_dyn", "damping")
+    args = [_host(nm, v) for nm, v in zip(names, (q, qdot, q_des, xdot_des, jac, k, sigma, f_ff, tau_dyn, damping))]
+    checked = _precheck(k=(args[5], False), sigma=(args[6], False), damping=(args[9], False))
+    return _joint_impedance_torque(*args, checked=checked)
+
+
+@_kernel()
+def _joint_impedance_torque(q, qdot, q_des, xdot_des, jac, k, sigma, f_ff, tau_dyn, damping, checked):
     jac = _jacobian(jac)
     m, n = jac.shape
     q = as_float_array("q", q)
@@ -330,9 +310,9 @@ def joint_impedance_torque(q, qdot, q_des, xdot_des, jac, k, sigma, f_ff=None, t
     qdot = _shaped("qdot", qdot, (n,), dtype)
     q_des = _shaped("q_des", q_des, (n,), dtype)
     xdot_des = _shaped("xdot_des", xdot_des, (m,), dtype)
-    k = _diag_gain("k", k, m, dtype)
-    sigma = _diag_gain("sigma", sigma, m, dtype)
-    lam = _scalar("damping", damping, dtype, strict=False)
+    k = _diag_gain("k", k, m, dtype, checked=checked)
+    sigma = _diag_gain("sigma", sigma, m, dtype, checked=checked)
+    lam = _scalar("damping", damping, dtype, strict=False, checked=checked)
     qdot_star = jac.T @ _gram_solve(jac, lam, xdot_des)  # eq. 15-16
     force = k * (jac @ (q_des - q)) + sigma * jnp.sqrt(k) * (jac @ (qdot_star - qdot))
     if f_ff is not None:
@@ -381,6 +361,20 @@ def cartesian_impedance_torque(jac, pos_err, xdot, stiffness, damping, q=None, q
     Raises:
         ValueError: a null-space gain that is not a known zero without the state it multiplies.
     """
+    names = ("jac", "pos_err", "xdot", "stiffness", "damping", "q", "q_null", "k_null", "d_null", "gravity",
+             "null_damping", "qdot")
+    args = [_host(nm, v) for nm, v in zip(names, (jac, pos_err, xdot, stiffness, damping, q, q_null, k_null, d_null,
+                                                  gravity, null_damping, qdot))]
+    # whether the posture terms are known zeros is decided here, where the values are visible
+    use_k, use_d = not _is_zero(args[7]), not _is_zero(args[8])
+    checked = _precheck(stiffness=(args[3], False), damping=(args[4], False), k_null=(args[7], False),
+                        d_null=(args[8], False), null_damping=(args[10], False))
+    return _cartesian_impedance_torque(*args, use_k=use_k, use_d=use_d, checked=checked)
+
+
+@_kernel("use_k", "use_d")
+def _cartesian_impedance_torque(jac, pos_err, xdot, stiffness, damping, q, q_null, k_null, d_null, gravity,
+                                null_damping, qdot, use_k, use_d, checked):
     jac = _jacobian(jac)
     m, n = jac.shape
     pos_err = as_float_array("pos_err", pos_err)
@@ -389,11 +383,9 @@ def cartesian_impedance_torque(jac, pos_err, xdot, stiffness, damping, q=None, q
     jac = jac.astype(dtype)
     pos_err = _shaped("pos_err", pos_err, (m,), dtype)
     xdot = _shaped("xdot", xdot, (m,), dtype)
-    K = _gain("stiffness", stiffness, m, dtype)
-    D = _gain("damping", damping, m, dtype)
+    K = _gain("stiffness", stiffness, m, dtype, checked=checked)
+    D = _gain("damping", damping, m, dtype, checked=checked)
     tau = jac.T @ (-_apply(K, pos_err) - _apply(D, xdot))
-
-    use_k, use_d = not _is_zero(k_null), not _is_zero(d_null)
     if use_k and (q is None or q_null is None):
         missing = "q" if q is None else "q_null"
         raise ValueError(f"k_null is nonzero (or traced) but {missing} is None; pass q and q_null, or k_null=0.")
@@ -403,19 +395,19 @@ def cartesian_impedance_torque(jac, pos_err, xdot, stiffness, damping, q=None, q
     if use_k or use_d:
         posture = jnp.zeros(n, dtype)
         if use_k:
-            kn = _diag_gain("k_null", k_null, n, dtype, "joint")
+            kn = _diag_gain("k_null", k_null, n, dtype, "joint", checked=checked)
             posture = posture - kn * (_shaped("q", q, (n,), dtype) - _shaped("q_null", q_null, (n,), dtype))
         if use_d:
-            dn = _diag_gain("d_null", d_null, n, dtype, "joint")
+            dn = _diag_gain("d_null", d_null, n, dtype, "joint", checked=checked)
             posture = posture - dn * _shaped("qdot", qdot, (n,), dtype)
-        lam = _scalar("null_damping", null_damping, dtype, strict=False)
+        lam = _scalar("null_damping", null_damping, dtype, strict=False, checked=checked)
         tau = tau + _null_project(jac, lam, posture)
     else:  # still validate what was passed, so a wrong shape is not silently ignored
         for name, v in (("q", q), ("q_null", q_null), ("qdot", qdot)):
             if v is not None:
                 _shaped(name, v, (n,), dtype)
-        _diag_gain("k_null", k_null, n, dtype, "joint")
-        _diag_gain("d_null", d_null, n, dtype, "joint")
+        _diag_gain("k_null", k_null, n, dtype, "joint", checked=checked)
+        _diag_gain("d_null", d_null, n, dtype, "joint", checked=checked)
     if gravity is not None:
         tau = tau + _shaped("gravity", gravity, (n,), dtype)
     return tau
@@ -466,6 +458,11 @@ def orientation_error(R, R_des) -> Float[Array, " 3"]:
     Returns:
         ``(3,)`` rotation vector in rad.
     """
+    return _orientation_error(_host("R", R), _host("R_des", R_des), checked=frozenset())
+
+
+@_kernel()
+def _orientation_error(R, R_des, checked):
     R = as_float_array("R", R)
     R_des = as_float_array("R_des", R_des)
     dtype = _dtype(R, R_des)
@@ -481,9 +478,15 @@ def pose_error(p, R, p_des, R_des) -> Float[Array, " 6"]:
         p, p_des: ``(3,)`` current and desired positions (m).
         R, R_des: ``(3, 3)`` current and desired rotation matrices.
     """
+    args = [_host(nm, v) for nm, v in (("p", p), ("R", R), ("p_des", p_des), ("R_des", R_des))]
+    return _pose_error(*args, checked=frozenset())
+
+
+@_kernel()
+def _pose_error(p, R, p_des, R_des, checked):
     p = as_float_array("p", p)
     p_des = as_float_array("p_des", p_des)
-    rot = orientation_error(R, R_des)
+    rot = _orientation_error(R, R_des, checked=checked)
     dtype = _dtype(p, p_des, rot)
     p = _shaped("p", p, (3,), dtype)
     p_des = _shaped("p_des", p_des, (3,), dtype)
@@ -535,6 +538,22 @@ def ik_dls(fk: Callable, q0, target, *, n_iter: int = 100, damping=1e-2, step=1.
         raise TypeError(f"fk must be callable, got {type(fk).__name__}.")
     if isinstance(n_iter, bool) or not isinstance(n_iter, (int, np.integer)) or n_iter < 1:
         raise ValueError(f"n_iter must be an integer >= 1, got {n_iter!r}.")
+    names = ("q0", "target", "damping", "step", "tol", "q_min", "q_max")
+    args = [_host(nm, v) for nm, v in zip(names, (q0, target, damping, step, tol, q_min, q_max))]
+    checked = _precheck(damping=(args[2], False), step=(args[3], True), tol=(args[4], True))
+    lo, hi = args[5], args[6]
+    if lo is not None and hi is not None and is_concrete(lo) and is_concrete(hi):
+        lo_a, hi_a = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+        if lo_a.ndim <= 1 and hi_a.ndim <= 1:  # other shapes: the kernel names the argument
+            if not np.all(lo_a <= hi_a):
+                raise ValueError(f"q_min must be <= q_max, got q_min={lo_a}, q_max={hi_a}.")
+            checked = checked | {"q_min"}
+    # fk is static: the same function object reuses the compiled program
+    return _ik_dls(fk, *args, n_iter=int(n_iter), checked=checked)
+
+
+@_kernel("fk", "n_iter")
+def _ik_dls(fk, q0, target, damping, step, tol, q_min, q_max, n_iter, checked):
     q0 = as_float_array("q0", q0)
     if q0.ndim != 1:
         raise ValueError(f"q0 must have shape (n,), got {q0.shape}.")
@@ -546,20 +565,16 @@ def ik_dls(fk: Callable, q0, target, *, n_iter: int = 100, damping=1e-2, step=1.
     if not hasattr(out, "shape") or len(out.shape) != 1:
         raise ValueError(f"fk must return a 1-D task vector (m,), got {getattr(out, 'shape', type(out))}.")
     target = _shaped("target", target, tuple(out.shape), dtype)
-    lam = _scalar("damping", damping, dtype, strict=False)
-    step = _scalar("step", step, dtype, strict=True)
-    tol = _scalar("tol", tol, dtype, strict=True)
+    lam = _scalar("damping", damping, dtype, strict=False, checked=checked)
+    step = _scalar("step", step, dtype, strict=True, checked=checked)
+    tol = _scalar("tol", tol, dtype, strict=True, checked=checked)
     lo = None if q_min is None else as_float_array("q_min", q_min).astype(dtype)
     hi = None if q_max is None else as_float_array("q_max", q_max).astype(dtype)
     for name, lim in (("q_min", lo), ("q_max", hi)):
         if lim is not None and lim.shape not in ((), (n,)):
             raise ValueError(f"{name} must have shape () or ({n},), got {lim.shape}.")
-    if lo is not None and hi is not None:
-        if is_concrete(lo) and is_concrete(hi):
-            if not np.all(np.asarray(lo) <= np.asarray(hi)):
-                raise ValueError(f"q_min must be <= q_max, got q_min={np.asarray(lo)}, q_max={np.asarray(hi)}.")
-        else:
-            lo = eqx.error_if(lo, jnp.any(~(lo <= hi)), "q_min must be <= q_max.")
+    if lo is not None and hi is not None and "q_min" not in checked:
+        lo = eqx.error_if(lo, jnp.any(~(lo <= hi)), "q_min must be <= q_max.")
 
     def clamp(q):
         if lo is not None:
