@@ -23,16 +23,28 @@ class Head(eqx.Module):
 
 def _make(seed: int, width: int = 4, depth: int = 2, *, update: bool = True) -> dict:
     """Training state: MLP, a module with static/non-array fields, adam state, BatchNorm state, f64 and i32 arrays."""
-    model, head, opt_state, bn_state = _networks(seed, width, depth, update)
-    k3 = jax.random.split(jax.random.key(seed), 3)[2]
-    extras = {"x64": jax.random.uniform(k3, (7,), dtype=jnp.float64), "counts": jnp.arange(4, dtype=jnp.int32) * seed,
-              "np": np.linspace(0.0, 1.0, 3) / 3.0, "lr": 1e-3, "nothing": None,
-              "rng": jax.random.split(jax.random.key(seed, impl="rbg"), 2)}
+    seed_arr = np.int32(seed)  # an array, not a Python int: traced, so every seed shares one program
+    model, head, opt_state, bn_state = _networks(seed_arr, width, depth, update)
+    extras = {**_extras(seed_arr), "np": np.linspace(0.0, 1.0, 3) / 3.0, "lr": 1e-3, "nothing": None}
     return {"model": model, "head": head, "opt": opt_state, "bn": bn_state, "extras": extras}
 
 
-@eqx.filter_jit  # one program per (seed, width, depth): op by op, building these states compiled ~150 small ones
-def _networks(seed: int, width: int, depth: int, update: bool):
+@jax.jit  # one program for every seed (op by op: 5 small ones per seed)
+def _extras(seed) -> dict:
+    k3 = jax.random.split(jax.random.key(seed), 3)[2]
+    return {"x64": jax.random.uniform(k3, (7,), dtype=jnp.float64), "counts": jnp.arange(4, dtype=jnp.int32) * seed,
+            "rng": jax.random.split(jax.random.key(seed, impl="rbg"), 2)}
+
+
+@eqx.filter_jit
+def _forward(model, head, x):
+    """The model's output and the head's on it, one program for every model of one structure."""
+    y = model(x)
+    return y, head.linear(y)
+
+
+@eqx.filter_jit  # one program per (width, depth, update): op by op, building these states compiled ~150 small ones
+def _networks(seed, width: int, depth: int, update: bool):
     k1, k2, k3 = jax.random.split(jax.random.key(seed), 3)
     model = eqx.nn.MLP(3, 2, width, depth, key=k1)
     head = Head(eqx.nn.Linear(2, 1, key=k2), 0.5, jax.nn.tanh)
@@ -82,10 +94,9 @@ def test_roundtrip_bit_exact(x64, tmp_path):
         assert isinstance(leaf, jax.Array) and leaf.sharding.device_set == {jax.devices()[0]}
     assert jax.random.key_impl(restored["extras"]["rng"]) == jax.random.key_impl(saved["extras"]["rng"])
     assert restored["head"].activation is jax.nn.tanh and restored["extras"]["lr"] == 1e-3
-    x = jnp.linspace(-1.0, 1.0, 3, dtype=jnp.float64)
-    np.testing.assert_array_equal(restored["model"](x), saved["model"](x))
-    y = saved["head"].linear(saved["model"](x))
-    np.testing.assert_array_equal(restored["head"].linear(restored["model"](x)), y)
+    x = np.linspace(-1.0, 1.0, 3)
+    for a, b in zip(_forward(restored["model"], restored["head"], x), _forward(saved["model"], saved["head"], x)):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_abstract_template(x64, tmp_path):
@@ -95,7 +106,7 @@ def test_abstract_template(x64, tmp_path):
     assert isinstance(like["model"].layers[0].weight, jax.ShapeDtypeStruct)
     with pytest.raises(ValueError, match=r"item 'extras', leaf \"\['rng'\]\": a PRNG key template must be concrete"):
         checkpoint.restore(tmp_path, like)
-    like["extras"]["rng"] = jax.random.split(jax.random.key(0, impl="rbg"), 2)  # the key impl comes from here
+    like["extras"]["rng"] = _extras(np.int32(0))["rng"]  # rbg keys: the key impl comes from here
     restored, _, _ = checkpoint.restore(tmp_path, like)
     _assert_same_arrays(restored, saved)
 

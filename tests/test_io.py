@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -39,9 +40,13 @@ def test_npz_roundtrip(rec, tmp_path):
 def test_csv_roundtrip_with_separate_emg_clock(rec, tmp_path):
     io.save_csv(rec, tmp_path / "trial.csv")
     _same(rec, io.load(tmp_path / "trial.csv"))
-    sched = perturb.sin2_schedule(jax.random.PRNGKey(0), 2.0)
-    rec2 = trials.simulate_perturbation_trial(jax.random.PRNGKey(1), H.default_subject(),
-                                         jnp.asarray(H.POSTURE_ZHANG2025), 0.3, sched, emg_fs=2000.0)
+    # the same trial with its sEMG on a clock of its own at 2 kHz (each sample twice; built on the host, not
+    # simulated again: the writer and the reader are under test here)
+    emg = np.repeat(np.asarray(rec.emg), 2, axis=0)
+    emg_time = np.asarray(rec.time)[0] + np.arange(emg.shape[0]) / 2000.0
+    rec2 = dataclasses.replace(rec, emg=jnp.asarray(emg, emg.dtype), emg_fs=2000.0,
+                               emg_time=jnp.asarray(emg_time.astype(rec.time.dtype), rec.time.dtype))
+    io.validate(rec2)
     io.save_csv(rec2, tmp_path / "two.csv")
     assert (tmp_path / "two.emg.csv").exists()
     back = io.load(tmp_path / "two.csv")

@@ -16,11 +16,13 @@ def test_plots_write_pngs(tmp_path):
     # models given, not fitted: the figures are under test here (the fits have tests of their own)
     centres = np.array([[0.0, 0.0], [4.0, 1.0], [1.0, 5.0]])
     data = np.random.default_rng(0).normal(size=(300, 2)) + np.repeat(centres, 100, 0)
-    fit = gmm.GMM(jnp.full(3, 1 / 3), jnp.asarray(centres), jnp.tile(jnp.eye(2), (3, 1, 1)))
+    # built in NumPy and moved in their dtype: no conversion programs to compile
+    dev = lambda a: jnp.asarray(np.asarray(a, np.float32), jnp.float32)  # noqa: E731
+    fit = gmm.GMM(dev(np.full(3, 1 / 3)), dev(centres), dev(np.tile(np.eye(2), (3, 1, 1))))
     plot.gmm_ellipses(fit, data, labels=["a", "b"], path=tmp_path / "gmm.png")
-    model = hsmm.HSMM(jnp.array([1.0, 0.0, 0.0]), jnp.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
-                      jnp.full(3, 66.0), jnp.full(3, 10.0), jnp.asarray([[0.1, 0.2], [0.8, 0.5], [0.3, 0.8]]),
-                      jnp.tile(0.05 * jnp.eye(2), (3, 1, 1)), 120)
+    model = hsmm.HSMM(dev([1.0, 0.0, 0.0]), dev([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
+                      dev(np.full(3, 66.0)), dev(np.full(3, 10.0)), dev([[0.1, 0.2], [0.8, 0.5], [0.3, 0.8]]),
+                      dev(np.tile(0.05 * np.eye(2), (3, 1, 1))), 120)
     mean, _, h = hsmm.hsmm_gmr(model, y[:, :1], [0], [1])
     plot.hsmm_states(t, y[:, :1], {"K": mean[:, 0]}, h, demos={"K": y[None, :, 1]}, path=tmp_path / "hsmm.png")
     for name in ("dmp", "gmm", "hsmm"):

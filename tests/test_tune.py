@@ -19,10 +19,10 @@ FAST = band.BandGeometry(durations=(0.1, 0.5, 0.3, 0.1))
 
 def _stiffness_dmp(dtype):
     """A 3-channel human stiffness profile (N/m): a baseline that rises while the band is stretched."""
-    t = jnp.linspace(0.0, 1.0, 101, dtype=dtype)
-    bump = jnp.exp(-0.5 * ((t - 0.55) / 0.15) ** 2)[:, None]
-    k = jnp.asarray([250.0, 280.0, 150.0], dtype) + jnp.asarray([200.0, 100.0, 350.0], dtype) * bump
-    return dmp.fit(k, 0.01, n_basis=12)
+    t = np.linspace(0.0, 1.0, 101)  # in NumPy, moved in the dtype asked for: no small programs to compile
+    bump = np.exp(-0.5 * ((t - 0.55) / 0.15) ** 2)[:, None]
+    k = (np.array([250.0, 280.0, 150.0]) + np.array([200.0, 100.0, 350.0]) * bump).astype(dtype)
+    return dmp.fit(jnp.asarray(k, k.dtype), 0.01, n_basis=12)
 
 
 def _task(dtype, pounds=20.0):
@@ -46,27 +46,29 @@ def _offline_task(dtype=jnp.float32):
 def test_reparameterization_respects_bounds():
     task = _offline_task()
     bounds = tune.Bounds(scale_min=0.2, stiffness_min=80.0, damping_ratio=(0.6, 1.8))
-    key = jax.random.PRNGKey(0)
+    rng = np.random.default_rng(0)
     shapes = tune.init_params(task, bounds=bounds)
-    for i, spread in enumerate((1.0, 30.0, 1e3)):
+    for spread in (1.0, 30.0, 1e3):
+        # raw parameters drawn on the host (NumPy), checked there: no per-shape programs for the draws
         leaves, tree = jax.tree.flatten(shapes)
-        keys = jax.random.split(jax.random.fold_in(key, i), len(leaves))
-        raw = jax.tree.unflatten(tree, [spread * jax.random.normal(k, leaf.shape, leaf.dtype)
-                                        for k, leaf in zip(keys, leaves)])
+        raw = jax.tree.unflatten(tree, [jnp.asarray((spread * rng.standard_normal(leaf.shape)).astype(leaf.dtype),
+                                                    leaf.dtype) for leaf in leaves])
         prof = tune.constrain(raw, task, bounds)
-        assert bool(jnp.all(prof.scale >= 0.2)) and bool(jnp.all(prof.goal >= 0.2 * task.base.goal - 1e-3))
+        goal = np.asarray(task.base.goal)
+        assert np.all(np.asarray(prof.scale) >= 0.2) and np.all(np.asarray(prof.goal) >= 0.2 * goal - 1e-3)
         assert 0.6 - 1e-6 <= float(prof.damping_ratio) <= 1.8 + 1e-6  # float32 rounding at saturation
-        k = tune.stiffness_profile(task, prof, bounds)
+        k = np.asarray(tune.stiffness_profile(task, prof, bounds))
         assert k.shape == (task.path.shape[0], 3)
-        assert bool(jnp.all(jnp.isfinite(k))) and float(jnp.min(k)) >= 80.0
+        assert np.all(np.isfinite(k)) and float(np.min(k)) >= 80.0
     # init -> constrain is the identity on the profile it was given
     p = tune.init_params(task, scale=jnp.array([1.5, 0.5, 2.0]), damping_ratio=1.3, bounds=bounds)
     prof = tune.constrain(p, task, bounds)
     np.testing.assert_allclose(prof.scale, [1.5, 0.5, 2.0], rtol=1e-5)
     np.testing.assert_allclose(prof.goal, task.base.goal, rtol=1e-5)  # the applied goal is scale * goal
-    p = tune.init_params(task, scale=1.5, goal=task.base.goal * jnp.array([1.5, 3.0, 0.6]), bounds=bounds)
-    np.testing.assert_allclose(tune.constrain(p, task, bounds).goal, task.base.goal * jnp.array([1.0, 2.0, 0.4]),
-                               rtol=1e-5)
+    goal = np.asarray(task.base.goal)
+    p = tune.init_params(task, scale=1.5, goal=jnp.asarray(goal * np.array([1.5, 3.0, 0.6], np.float32), goal.dtype),
+                         bounds=bounds)
+    np.testing.assert_allclose(tune.constrain(p, task, bounds).goal, goal * np.array([1.0, 2.0, 0.4]), rtol=1e-5)
     p = tune.init_params(task, scale=jnp.array([1.5, 0.5, 2.0]), damping_ratio=1.3, bounds=bounds)
     prof = tune.constrain(p, task, bounds)
     np.testing.assert_allclose(prof.weights, task.base.weights, rtol=1e-6)
@@ -76,7 +78,7 @@ def test_reparameterization_respects_bounds():
     ref, _, _ = dmp.rollout(dmp.scale_channels(task.base, 2.0), task.path.shape[0], 0.002)
     np.testing.assert_allclose(k2, ref, rtol=1e-5)
     # and the same map is vmappable (a population of candidates)
-    batch = jax.tree.map(lambda a: jnp.stack([a, a + 1.0]), p)
+    batch = jax.tree.map(lambda a: jnp.asarray(np.stack([np.asarray(a), np.asarray(a) + 1]), a.dtype), p)
     assert jax.vmap(lambda q: tune.constrain(q, task, bounds).scale)(batch).shape == (2, 3)
 
 
