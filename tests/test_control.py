@@ -235,18 +235,19 @@ def skew(w):
 def test_orientation_error_grad(use_x64, request):
     if use_x64:
         request.getfixturevalue("x64")
-    R_des = jnp.asarray(Rotation.random(random_state=9).as_matrix())
+    dtype = jnp.result_type(float)  # moved in JAX's dtype, inputs made in NumPy: no conversion programs
+    R_des = jnp.asarray(Rotation.random(random_state=9).as_matrix().astype(dtype), dtype)
     err = lambda w: C.orientation_error(jax.scipy.linalg.expm(skew(w)) @ R_des, R_des)
     jac_err = jax.jit(jax.jacfwd(err))
-    jac0 = jac_err(jnp.zeros(3))  # d log(exp(w)) / dw = I at the identity
+    jac0 = jac_err(np.zeros(3, dtype))  # d log(exp(w)) / dw = I at the identity
     assert_close(jac0, np.eye(3), rtol=0, atol=1e-6)
-    g = jax.jit(jax.grad(lambda R: jnp.sum(C.orientation_error(R, R_des) * jnp.array([1.0, -2.0, 0.5]))))(R_des)
+    g = jax.jit(jax.grad(lambda R: jnp.sum(C.orientation_error(R, R_des) * np.array([1.0, -2.0, 0.5]))))(R_des)
     assert np.all(np.isfinite(np.asarray(g)))
     # and away from the identity, including close to pi
     for angle in (0.5, 3.0):
-        w = angle * jnp.array([0.6, 0.0, 0.8])
-        jac = jac_err(w)
-        assert np.all(np.isfinite(np.asarray(jac)))
+        w = (angle * np.array([0.6, 0.0, 0.8])).astype(dtype)
+        jac = np.asarray(jac_err(w))
+        assert np.all(np.isfinite(jac))
         assert_close(jac @ w, w, rtol=1e-4, atol=1e-6)  # the log map is radially the identity
 
 
@@ -286,11 +287,12 @@ def test_ik_flags_unreachable():
 
 
 def test_ik_joint_limits():
-    lo, hi = jnp.array([-0.5, 0.0, 0.0]), jnp.array([0.5, 1.0, 1.0])
-    ok = C.ik_dls(planar_fk, jnp.array([0.1, 0.5, 0.5]), planar_fk(jnp.array([0.2, 0.6, 0.4])), q_min=lo, q_max=hi)
+    lo, hi = np.array([-0.5, 0.0, 0.0], np.float32), np.array([0.5, 1.0, 1.0], np.float32)
+    q0 = np.array([0.1, 0.5, 0.5], np.float32)
+    fk = jax.jit(planar_fk)  # the targets in one program (op by op: 5 per call)
+    ok = C.ik_dls(planar_fk, q0, fk(np.array([0.2, 0.6, 0.4], np.float32)), q_min=lo, q_max=hi)
     assert bool(ok.converged)
-    blocked = C.ik_dls(planar_fk, jnp.array([0.1, 0.5, 0.5]), planar_fk(jnp.array([2.0, 0.3, 0.3])), q_min=lo,
-                       q_max=hi)
+    blocked = C.ik_dls(planar_fk, q0, fk(np.array([2.0, 0.3, 0.3], np.float32)), q_min=lo, q_max=hi)
     assert not bool(blocked.converged)
     for res in (ok, blocked):
         q = np.asarray(res.q)
@@ -304,22 +306,23 @@ def test_ik_joint_limits():
 def test_jit_vmap_batches():
     rng = np.random.default_rng(14)
     B = 8
-    x = jnp.asarray(rng.normal(size=(B, 3)), jnp.float32)
-    f = jnp.asarray(rng.normal(size=(B, 3)), jnp.float32)
-    K = jnp.asarray(rng.uniform(100, 500, (B, 3)), jnp.float32)
-    adm = jax.jit(jax.vmap(lambda x, f, k: C.admittance_step(x, jnp.zeros(3), jnp.zeros(3), f, k, 20.0, 1e-3)))
+    # float32 NumPy inputs: the per-row references index on the host (JAX indexing compiles a program each)
+    x = rng.normal(size=(B, 3)).astype(np.float32)
+    f = rng.normal(size=(B, 3)).astype(np.float32)
+    K = rng.uniform(100, 500, (B, 3)).astype(np.float32)
+    z3 = np.zeros(3, np.float32)
+    adm = jax.jit(jax.vmap(lambda x, f, k: C.admittance_step(x, z3, z3, f, k, 20.0, 1e-3)))
     xs, _ = adm(x, f, K)
-    ref = np.stack([np.asarray(C.admittance_step(x[i], jnp.zeros(3), jnp.zeros(3), f[i], K[i], 20.0, 1e-3)[0])
-                    for i in range(B)])
+    ref = np.stack([np.asarray(C.admittance_step(x[i], z3, z3, f[i], K[i], 20.0, 1e-3)[0]) for i in range(B)])
     assert_close(xs, ref, rtol=1e-5, atol=1e-6)
 
-    J = jnp.asarray(rng.normal(size=(B, 6, 7)), jnp.float32)
-    q, qd = (jnp.asarray(rng.normal(size=(B, 7)), jnp.float32) for _ in range(2))
-    k = jnp.asarray(rng.uniform(100, 500, (B, 6)), jnp.float32)
-    imp = jax.jit(jax.vmap(lambda q, qd, J, k: C.joint_impedance_torque(q, jnp.zeros(7), qd, jnp.ones(6), J, k, 1.0)))
+    J = rng.normal(size=(B, 6, 7)).astype(np.float32)
+    q, qd = (rng.normal(size=(B, 7)).astype(np.float32) for _ in range(2))
+    k = rng.uniform(100, 500, (B, 6)).astype(np.float32)
+    z7, o6 = np.zeros(7, np.float32), np.ones(6, np.float32)
+    imp = jax.jit(jax.vmap(lambda q, qd, J, k: C.joint_impedance_torque(q, z7, qd, o6, J, k, 1.0)))
     tau = imp(q, qd, J, k)
-    ref = np.stack([np.asarray(C.joint_impedance_torque(q[i], jnp.zeros(7), qd[i], jnp.ones(6), J[i], k[i], 1.0))
-                    for i in range(B)])
+    ref = np.stack([np.asarray(C.joint_impedance_torque(q[i], z7, qd[i], o6, J[i], k[i], 1.0)) for i in range(B)])
     assert tau.shape == (B, 7)
     assert_close(tau, ref, rtol=1e-4, atol=1e-3)
 
@@ -352,7 +355,7 @@ def test_grad_admittance_stiffness(x64, full):
     w = rng.normal(size=d)
     loss = lambda k: jnp.sum(w * C.admittance_step(x, xd, np.zeros(d), f, k, B, 0.01)[0])
     g = jax.jit(jax.grad(loss))(jnp.asarray(K))
-    assert_close(g, central_fd(lambda k: float(loss(k)), K), rtol=1e-6, atol=1e-10)
+    assert_close(g, central_fd(lambda k, f=jax.jit(loss): float(f(k)), K), rtol=1e-6, atol=1e-10)
 
 
 def test_grad_joint_impedance_stiffness(x64):
@@ -363,11 +366,11 @@ def test_grad_joint_impedance_stiffness(x64):
     w = rng.normal(size=7)
     loss = lambda k: jnp.sum(w * C.joint_impedance_torque(q, qdot, qd, xdotd, J, k, 1.2))
     g = jax.jit(jax.grad(loss))(jnp.asarray(k))
-    assert_close(g, central_fd(lambda k: float(loss(k)), k), rtol=1e-5, atol=1e-6)
+    assert_close(g, central_fd(lambda k, f=jax.jit(loss): float(f(k)), k), rtol=1e-5, atol=1e-6)
 
 
 def test_dtypes(x64):
-    f32 = lambda *s: jnp.ones(s, jnp.float32)
+    f32 = lambda *s: jnp.asarray(np.ones(s, np.float32), jnp.float32)  # moved, not computed: no program
     assert C.admittance_step(f32(3), f32(3), f32(3), f32(3), 100.0, 10.0, 0.01)[0].dtype == jnp.float32
     assert C.joint_impedance_torque(f32(7), f32(7), f32(7), f32(6), f32(6, 7), 100.0, 1.0).dtype == jnp.float32
     assert C.cartesian_impedance_torque(f32(6, 7), f32(6), f32(6), 100.0, 1.0).dtype == jnp.float32
