@@ -100,15 +100,21 @@ def test_identify_missing_file_is_a_clear_error(tmp_path, capsys):
 # --------------------------------------------------------------------------- malformed input through the CLI
 
 
-def _small_recording():
+def _dev(a, dtype=None):
+    """Host data as a JAX array in JAX's dtype, cast on the host (a conversion in JAX compiles a program)."""
     import jax.numpy as jnp
 
+    a = np.asarray(a, jnp.result_type(float) if dtype is None else dtype)
+    return jnp.asarray(a, a.dtype)
+
+
+def _small_recording():
     t = np.arange(3000) / 1000.0
     pos = 0.01 * np.stack([np.sin(2 * np.pi * t), np.cos(2 * np.pi * t), t], axis=1)
     force = np.stack([np.cos(3 * t), np.sin(t), 0 * t + 1], axis=1)
-    return io.Recording(time=jnp.asarray(t), position=jnp.asarray(pos), force=jnp.asarray(force), fs=1000.0,
-                        event_time=jnp.asarray([0.5, 1.5]), event_axis=jnp.asarray([0, 2]),
-                        event_sign=jnp.asarray([1, -1]), protocol="sin2")
+    return io.Recording(time=_dev(t), position=_dev(pos), force=_dev(force), fs=1000.0,
+                        event_time=_dev([0.5, 1.5]), event_axis=_dev([0, 2], np.int32),
+                        event_sign=_dev([1, -1], np.int32), protocol="sin2")
 
 
 def _fails(argv, capsys, *patterns):
@@ -191,7 +197,7 @@ def test_cli_csv_export_with_events_file(tmp_path, capsys):
 
 def _mass_spring_recording(M=1.5, B=30.0, K=400.0):
     """sin^2 displacements (Zhang et al. 2025 eq. 11) of a hand that is exactly f = M a + B v + K e per axis."""
-    import jax.numpy as jnp
+    import jax
 
     from jaxskill.synth.perturb import sin2_profile
 
@@ -199,15 +205,16 @@ def _mass_spring_recording(M=1.5, B=30.0, K=400.0):
     t = np.arange(n) / fs
     onsets, axis, sign = np.arange(1.0, 6.0), np.array([0, 1, 2, 0, 1]), np.array([1, -1, 1, -1, 1])
     e = np.zeros((n, 3))
+    profile = jax.jit(lambda t: sin2_profile(t, 0.01, 0.4))  # one program for the five pulses
     for t0, a, sg in zip(onsets, axis, sign):
-        e[:, a] += sg * np.asarray(sin2_profile(jnp.asarray(t - t0), 0.01, 0.4))
+        e[:, a] += sg * np.asarray(profile(_dev(t - t0)))
     v = np.gradient(e, 1 / fs, axis=0)
     acc = np.gradient(v, 1 / fs, axis=0)
     f = M * acc + B * v + K * e
-    eye = jnp.eye(3)
-    return io.Recording(time=jnp.asarray(t), position=jnp.asarray(e), force=jnp.asarray(f), fs=fs,
-                        event_time=jnp.asarray(onsets), event_axis=jnp.asarray(axis), event_sign=jnp.asarray(sign),
-                        truth_M=M * eye, truth_B=B * eye, truth_K=K * eye, protocol="sin2")
+    eye = np.eye(3)
+    return io.Recording(time=_dev(t), position=_dev(e), force=_dev(f), fs=fs, event_time=_dev(onsets),
+                        event_axis=_dev(axis, np.int32), event_sign=_dev(sign, np.int32), truth_M=_dev(M * eye),
+                        truth_B=_dev(B * eye), truth_K=_dev(K * eye), protocol="sin2")
 
 
 def test_cli_small_bag_identify_and_fit_dmp(tmp_path, capsys):
