@@ -548,12 +548,15 @@ def ik_dls(fk: Callable, q0, target, *, n_iter: int = 100, damping=1e-2, step=1.
             if not np.all(lo_a <= hi_a):
                 raise ValueError(f"q_min must be <= q_max, got q_min={lo_a}, q_max={hi_a}.")
             checked = checked | {"q_min"}
+    try:
+        hash(fk)
+    except TypeError:  # e.g. a module holding arrays: it cannot be a static argument, so op by op as it is
+        return _ik_dls_impl(fk, *args, n_iter=int(n_iter), checked=checked)
     # fk is static: the same function object reuses the compiled program
     return _ik_dls(fk, *args, n_iter=int(n_iter), checked=checked)
 
 
-@_kernel("fk", "n_iter")
-def _ik_dls(fk, q0, target, damping, step, tol, q_min, q_max, n_iter, checked):
+def _ik_dls_impl(fk, q0, target, damping, step, tol, q_min, q_max, n_iter, checked):
     q0 = as_float_array("q0", q0)
     if q0.ndim != 1:
         raise ValueError(f"q0 must have shape (n,), got {q0.shape}.")
@@ -608,3 +611,6 @@ def _ik_dls(fk, q0, target, damping, step, tol, q_min, q_max, n_iter, checked):
     q = jnp.where(better, q, best_q)
     err = jnp.where(better, err, best_err)
     return IKResult(q, err, err <= tol)
+
+
+_ik_dls = _kernel("fk", "n_iter")(_ik_dls_impl)
