@@ -483,8 +483,9 @@ def _experiment(protocol, duration, fs, seed=0):
     v = np.asarray(sched.valid)
     import equinox as eqx
 
+    keep = lambda a: jnp.asarray(np.asarray(a)[v], a.dtype)  # noqa: E731  (on the host: no gather programs)
     return eqx.tree_at(lambda r: (r.event_time, r.event_axis, r.event_sign), rec,
-                       (rec.event_time[v], rec.event_axis[v], rec.event_sign[v]))
+                       (keep(rec.event_time), keep(rec.event_axis), keep(rec.event_sign)))
 
 
 def _bag_vs_memory(rec, tmp, protocol, discard):
