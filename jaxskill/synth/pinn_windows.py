@@ -67,6 +67,7 @@ class Protocol:
             raise ValueError(f"poses must index the {n_poses} static poses, got {self.poses} / {self.dynamic_pose}.")
 
 
+@eqx.filter_jit  # one program per subject shape (op by op: ~60 small ones per call)
 def _mvic_levels(key, arm: human.HumanArm, fs: float, duration: float = 10.0):
     """Each channel's MVIC reference: the mean Srivastava 2025 envelope over an MVIC contraction ``(C,)``."""
     _, mvic = protocols.reference_emg(key, arm, fs, duration)
@@ -153,6 +154,11 @@ def _to_set(out: dict, subject: int, trials, pose: int, high, dynamic: bool) -> 
         qc=flat["qc"].astype(bool), cocontraction=flat["cocontraction"])
 
 
+@eqx.filter_jit  # the index traced: one program for every subject (op by op: a gather per field and subject)
+def _subject(subjects: human.HumanArm, s) -> human.HumanArm:
+    return jax.tree.map(lambda a: a[s], subjects)
+
+
 def make_dataset(key, subjects: human.HumanArm, protocol: Protocol = Protocol(), *, first_subject: int = 0,
                  progress: bool = True) -> WindowSet:
     """Windows of every subject by Srivastava's protocol (see the module docstring).
@@ -206,7 +212,7 @@ def make_dataset(key, subjects: human.HumanArm, protocol: Protocol = Protocol(),
                         along = jax.block_until_ready(along_fn(arm, q, levels[i], amps[i]))
                         rec = jax.block_until_ready(sim(k_sim[i], arm, q, levels[i], amps[i], along))
                         outs.append(jax.block_until_ready(cut(k_cut[i], rec, arm, mvic)))
-                    return jax.tree.map(lambda *x: jnp.stack(x), *outs)
+                    return jax.tree.map(lambda *x: np.stack(x), *outs)  # on the host, as _to_set wants
 
                 cache[dynamic] = run_one_by_one
         return cache[dynamic]
@@ -215,7 +221,7 @@ def make_dataset(key, subjects: human.HumanArm, protocol: Protocol = Protocol(),
 
     sets = []
     for s in tqdm(range(n_subjects), desc="windows", unit="subject", disable=not progress):
-        arm = jax.tree.map(lambda a, s=s: a[s], subjects)
+        arm = _subject(subjects, np.int32(s))
         sid = first_subject + s  # keyed by the id, so a population made in slices equals one made at once
         sets.append(_subject_windows(jax.random.fold_in(key, sid), arm, protocol, trial_fn, sid))
     return concatenate(sets)
