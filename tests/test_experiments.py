@@ -35,9 +35,9 @@ def test_identification_quick(tmp_path):
     diag = np.diagonal(Kt, axis1=-2, axis2=-1)
     assert np.all(diag[1] > diag[0]) and np.all(np.isfinite(Kp))
     assert np.median(np.abs(Kp / diag - 1)) < 0.08 and np.max(np.abs(Kp / diag - 1)) < 0.3
-    sheet = Image.open(tmp_path / "stiffness_poses.png")
-    assert sheet.height > 2 * sheet.width / 3  # three rows of panels: truth, then each level
-    assert len(np.unique(np.asarray(sheet.convert("RGB")).reshape(-1, 3), axis=0)) > 50
+    with Image.open(tmp_path / "stiffness_poses.png") as sheet:
+        assert sheet.height > 2 * sheet.width / 3  # three rows of panels: truth, then each level
+        assert len(np.unique(np.asarray(sheet.convert("RGB")).reshape(-1, 3), axis=0)) > 50
 
 
 @pytest.mark.slow
@@ -77,9 +77,10 @@ def test_hsmm_pushing_quick(tmp_path):
 
     anim = json.loads((tmp_path / "results.json").read_text())["info"]["animation"]
     assert anim["pushed"] == [True, True] and anim["ik_max_error_mm"] < 0.1
-    gif = Image.open(tmp_path / "pushing.gif")
-    frames = [np.asarray(f.convert("RGB"), dtype=int) for f in ImageSequence.Iterator(gif)]
-    assert 40 <= len(frames) == anim["frames"] <= 60 and gif.size == (320, 240)
+    with Image.open(tmp_path / "pushing.gif") as gif:
+        frames = [np.asarray(f.convert("RGB"), dtype=int) for f in ImageSequence.Iterator(gif)]
+        size = gif.size
+    assert 40 <= len(frames) == anim["frames"] <= 60 and size == (320, 240)
     assert np.abs(frames[0] - frames[-1]).mean() > 1.0
 
 

@@ -125,7 +125,8 @@ def test_chromium_screenshot_shows_tables_and_images(tmp_path):
     shot = tmp_path / "shot.png"
     _chromium(f"--screenshot={shot}", "--window-size=1200,3000", path.resolve().as_uri(), tmp=tmp_path / "profile")
     assert shot.exists(), "chromium wrote no screenshot"
-    img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    with Image.open(shot) as screenshot:
+        img = np.asarray(screenshot.convert("RGB")).astype(int)
     assert img.std() > 10  # not blank
     header = np.all(np.abs(img - (0x1F, 0x4E, 0x79)) <= 3, axis=-1)  # the tables' header colour
     marker = np.all(np.abs(img - MARKER) <= 3, axis=-1)
