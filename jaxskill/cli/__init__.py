@@ -19,6 +19,7 @@ Run `jaxskill COMMAND --help` for a command's options.
 
 from __future__ import annotations
 
+import re
 import sys
 
 from ..platform import use_fast_cpu_flags
@@ -30,12 +31,42 @@ __all__ = ["main", "build_parser"]
 _SHARDED = {"pipeline", "tune"}  # batched MJX rollouts: one XLA:CPU device per core
 _NETWORKS_ONLY = {"train-pinn"}  # no MJX: XLA's fusion emitters stay on (faster for the TCN)
 
+# What a user can cause: the library raises these with a message naming the file or option. Anything else
+# (AttributeError, KeyError, IndexError, a TypeError of Python's own) is a bug and keeps its traceback.
+_USER_ERRORS = (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, FileExistsError,
+                PermissionError, MemoryError)
+_NAMED_TYPE_ERROR = re.compile(r"^[A-Za-z_][\w.\[\]'\"]* must ")  # the library's "name must be ..." TypeErrors
+
+
+def _message(err: BaseException) -> str:
+    """One line: the library's message, or for an OS error ``<file>: <what happened>``."""
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        text = f"{err.filename}: {err.strerror}"
+    elif isinstance(err, MemoryError):
+        text = f"out of memory{': ' + str(err) if str(err) else ''}; use smaller sizes"
+    else:
+        text = str(err) or type(err).__name__
+    return " ".join(text.split())
+
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    use_fast_cpu_flags(host_devices=-1 if args.command in _SHARDED else None, mjx=args.command not in _NETWORKS_ONLY)
+    """Run one command; a user's mistake ends in one line ``error: ...`` and exit code 2, Ctrl-C in 130."""
     try:
+        args = build_parser().parse_args(argv)
+        use_fast_cpu_flags(host_devices=-1 if args.command in _SHARDED else None,
+                           mjx=args.command not in _NETWORKS_ONLY)
+        from .common import _check_outputs
+
+        _check_outputs(args)
         return args.func(args)
-    except (ValueError, TypeError, FileNotFoundError, IsADirectoryError) as err:
-        print(f"error: {err}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("error: interrupted (Ctrl-C); nothing more was written", file=sys.stderr)
+        return 130
+    except TypeError as err:
+        if not _NAMED_TYPE_ERROR.match(str(err)):
+            raise
+        print(f"error: {_message(err)}", file=sys.stderr)
+        return 2
+    except _USER_ERRORS as err:
+        print(f"error: {_message(err)}", file=sys.stderr)
         return 2

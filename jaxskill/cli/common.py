@@ -37,6 +37,8 @@ def _kv_list(text: str, what: str) -> dict:
 
 def _import_options(args):
     """The :class:`jaxskill.io.ImportOptions` of the import flags (see parser._IMPORT_HELP)."""
+    import math
+
     from jaxskill import io
 
     offsets = {}
@@ -44,11 +46,56 @@ def _import_options(args):
         try:
             offsets[k] = float(v)
         except (TypeError, ValueError):
-            raise ValueError(f"--offsets: {k}={v!r} is not a number of seconds.") from None
+            offsets[k] = math.nan
+        if not math.isfinite(offsets[k]):  # NaN would shift a clock to nowhere without an error
+            raise ValueError(f"--offsets: expected a finite number of seconds for {k}, got {v!r}.")
     return io.ImportOptions(sources=_kv_list(args.map, "map") if args.map else None, offsets=offsets or None,
                             units=_kv_list(args.units, "units") if args.units else None, fs=args.fs,
                             on_nan=args.on_nan, protocol=getattr(args, "protocol", None) or "",
                             events=getattr(args, "events", None))
+
+
+# Bytes per simulated sample, generously: the trial's fields, the integrator's states and the filters' buffers
+# (float32). Sizes past half the machine's memory are refused before anything is allocated.
+_SIM_BYTES_PER_SAMPLE = 4096
+
+
+def _memory_bytes() -> float:
+    import os
+
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 16e9
+
+
+def _check_outputs(args) -> None:
+    """Refuse, before any work, what cannot succeed: a simulation too large for the memory, an output folder
+    that is an existing file, an output file that is an existing folder."""
+    if args.command == "simulate":
+        n = args.duration * args.fs
+        need, have = n * _SIM_BYTES_PER_SAMPLE, _memory_bytes() / 2
+        if need > have:
+            raise ValueError(f"--duration/--fs: {args.duration:g} s at {args.fs:g} Hz is {n:.3g} samples, about "
+                             f"{need / 1e9:.3g} GB to simulate; expected at most {have / 1e9:.3g} GB (half this "
+                             f"machine's memory).")
+        if n < 2:
+            raise ValueError(f"--duration/--fs: expected at least 2 samples, got {args.duration:g} s at "
+                             f"{args.fs:g} Hz.")
+    folder = {"identify": "out", "train-pinn": "out", "pipeline": "out", "tune": "out", "experiments": "out"}
+    file = {"simulate": ("out", "bag"), "fit-dmp": ("out",)}
+    name = folder.get(args.command)
+    if name and getattr(args, name, None) and Path(getattr(args, name)).exists() \
+            and not Path(getattr(args, name)).is_dir():
+        flag = "OUT" if args.command == "train-pinn" else "--out"
+        raise ValueError(f"{flag}: expected a folder, got the existing file {getattr(args, name)}.")
+    for name in file.get(args.command, ()):
+        value = getattr(args, name, None)
+        if name == "out" and value and Path(value).is_dir():
+            flag = "OUT" if args.command == "simulate" else "--out"
+            raise ValueError(f"{flag}: expected a file, got the existing folder {value}.")
+        if name == "bag" and value and Path(value).exists() and not Path(value).is_dir():
+            raise ValueError(f"--bag: expected a folder, got the existing file {value}.")
 
 
 def _default_out(path, tag):

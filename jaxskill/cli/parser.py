@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import textwrap
 
+from .argtypes import SEED_MAX, Parser, integer, real
 from .estimators import _train_pinn
 from .recordings import _identify, _simulate
 from .runs import _bench, _experiments, _pipeline
@@ -53,7 +54,7 @@ def _add_import_options(p, events: bool = True):
     if events:
         g.add_argument("--events", default=None, metavar="FILE",
                        help="perturbation events CSV (onset [s] on the source clock, axis, sign)")
-    g.add_argument("--fs", type=float, default=None, help="main clock rate, Hz (default: the fastest stream's)")
+    g.add_argument("--fs", type=_RATE, default=None, help="main clock rate, Hz, > 0 (default: the fastest stream's)")
     g.add_argument("--on-nan", choices=["raise", "interpolate"], default="raise",
                    help="NaN samples (occluded markers): fail, or bridge linearly and report")
 
@@ -61,13 +62,19 @@ def _add_import_options(p, events: bool = True):
 def build_parser() -> argparse.ArgumentParser:
     from . import __doc__ as commands  # the package docstring: the command list
 
-    p = argparse.ArgumentParser(prog="jaxskill", description=commands,
+    p = Parser(prog="jaxskill", description=commands,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
     for add in (_add_simulate, _add_identify, _add_train_pinn, _add_pipeline, _add_fit_dmp, _add_tune,
                 _add_experiments, _add_bench):
         add(sub)
     return p
+
+
+# Numeric option types (argtypes): checked for finiteness, range and integrality before any cast.
+_SEED = integer(0, SEED_MAX)
+_RATE = real(0.0, lo_open=True, unit="Hz")
+_COUNT = integer(1)
 
 
 def _add_simulate(sub):
@@ -77,12 +84,13 @@ def _add_simulate(sub):
     s.add_argument("out", help="output file, .npz or .csv")
     s.add_argument("--protocol", choices=["sin2", "pulses"], default="sin2",
                    help="sin2: Zhang et al.'s position perturbations; pulses: Srivastava's 8 N force pulses")
-    s.add_argument("--duration", type=float, default=30.0, help="trial length in s (default 30)")
-    s.add_argument("--fs", type=float, default=1000.0, help="sample rate in Hz (default 1000)")
-    s.add_argument("--cocontraction", type=float, default=0.3, help="held activation level in [0, 1]")
-    s.add_argument("--subject", type=int, default=None,
-                   help="index of a sampled subject (default: the built-in mean subject)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--duration", type=real(0.0, lo_open=True, unit="s"), default=30.0,
+                   help="trial length in s, > 0 (default 30)")
+    s.add_argument("--fs", type=_RATE, default=1000.0, help="sample rate in Hz, > 0 (default 1000)")
+    s.add_argument("--cocontraction", type=real(0.0, 1.0), default=0.3, help="held activation level in [0, 1]")
+    s.add_argument("--subject", type=integer(0), default=None,
+                   help="index (>= 0) of a sampled subject (default: the built-in mean subject)")
+    s.add_argument("--seed", type=_SEED, default=0, help="PRNG seed, an integer in [0, 2**63)")
     s.add_argument("--bag", default=None, metavar="DIR",
                    help="also write the trial as a ROS 2 bag directory, each device at its own rate "
                         "(jaxskill.io.to_rosbag; read it back with `jaxskill identify DIR`)")
@@ -110,7 +118,8 @@ def _add_identify(sub):
     i.add_argument("--protocol", choices=["sin2", "pulses"], default=None,
                    help="default: the protocol stored in the recording")
     i.add_argument("--model", choices=["mbk", "bk", "k"], default="mbk")
-    i.add_argument("--discard", type=float, default=5.0, help="ignore onsets before this time, s (default 5)")
+    i.add_argument("--discard", type=real(0.0, unit="s"), default=5.0,
+                   help="ignore onsets before this time, s, >= 0 (default 5)")
     i.add_argument("--out", default=None, help="output folder (default RECORDING.identify beside it)")
     _add_import_options(i)
     i.set_defaults(func=_identify)
@@ -128,21 +137,22 @@ def _add_train_pinn(sub):
                                    "OUT/loss_curves.png.")
     t.add_argument("out", help="output folder")
     t.add_argument("--windows", default=None, help="a window set (.npz); default: make one from synthetic subjects")
-    t.add_argument("--subjects", type=int, default=4, help="synthetic subjects to make windows from")
+    t.add_argument("--subjects", type=_COUNT, default=4, help="synthetic subjects to make windows from, >= 1")
     t.add_argument("--small", action="store_true",
                    help="a small protocol (2 poses x 5 trials + 2 dynamic per subject) instead of Srivastava's")
     t.add_argument("--kind", choices=["pinn", "mlp"], default="pinn", help="TCN-PINN (37 inputs) or TCN-MLP (25)")
-    t.add_argument("--lam", type=float, default=0.4, help="final physics-loss weight lambda (eq. 6); pinn only")
+    t.add_argument("--lam", type=real(0.0), default=0.4,
+                   help="final physics-loss weight lambda (eq. 6), >= 0; pinn only")
     t.add_argument("--physics", choices=["axis", "row"], default="axis",
                    help="eq. 8 along the pulse axis (Srivastava 2025) or its row form from the 3-D motion (the "
                         "one that beat lambda = 0 at full size on true targets); pinn only")
     t.add_argument("--targets", choices=["true", "ols"], default="true",
                    help="train on the true impedance or on the per-window OLS estimates")
     t.add_argument("--no-dynamic", dest="dynamic", action="store_false", help="static trials only")
-    t.add_argument("--epochs", type=int, default=300, help="maximum epochs")
-    t.add_argument("--patience", type=int, default=30, help="early-stopping patience, epochs")
-    t.add_argument("--batch-size", type=int, default=64)
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--epochs", type=_COUNT, default=300, help="maximum epochs, >= 1")
+    t.add_argument("--patience", type=_COUNT, default=30, help="early-stopping patience, epochs, >= 1")
+    t.add_argument("--batch-size", type=_COUNT, default=64, help="windows per batch, >= 1")
+    t.add_argument("--seed", type=_SEED, default=0, help="PRNG seed, an integer in [0, 2**63)")
     t.set_defaults(func=_train_pinn)
 
 
@@ -155,8 +165,9 @@ def _add_pipeline(sub):
                                     "band -> generalization to a heavier band with the original, doubled and "
                                     "gradient-tuned stiffness. Writes OUT/report.md, OUT/results.json and the "
                                     "figures (jaxskill.pipeline).")
-    pl.add_argument("--seed", type=int, default=0, help="PRNG seed of every random draw")
-    pl.add_argument("--band", type=float, default=20.0, help="generalization band rating, pounds")
+    pl.add_argument("--seed", type=_SEED, default=0, help="PRNG seed of every random draw")
+    pl.add_argument("--band", type=real(0.0, lo_open=True, unit="lb"), default=20.0,
+                    help="generalization band rating, pounds, > 0")
     pl.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
     pl.add_argument("--quick", action="store_true",
                     help="small sizes: 1 trial of 15 s per level, 8 variations, 4 Adam steps on 2")
@@ -177,11 +188,12 @@ def _add_fit_dmp(sub):
     f.add_argument("trajectory", help="a .csv or .npz file, a ROS bag, a .c3d")
     f.add_argument("--channels", default=None,
                    help="comma-separated column / array / field names (default: x,y,z or position, else all)")
-    f.add_argument("--dt", type=float, default=None, help="sample period, s (default: from the time column)")
-    f.add_argument("--n-basis", type=int, default=50, help="kernels")
+    f.add_argument("--dt", type=real(0.0, lo_open=True, unit="s"), default=None,
+                   help="sample period, s, > 0 (default: from the time column)")
+    f.add_argument("--n-basis", type=_COUNT, default=50, help="kernels, >= 1")
     f.add_argument("--formulation", choices=["park", "ijspeert", "movement_primitives"], default="park")
     f.add_argument("--method", choices=["ridge", "lwr"], default="ridge")
-    f.add_argument("--reg", type=float, default=0.0, help="ridge regularization")
+    f.add_argument("--reg", type=real(0.0), default=0.0, help="ridge regularization, >= 0")
     f.add_argument("--out", default=None, help="output .npz (default TRAJECTORY.dmp.npz); the plot goes to OUT.png")
     _add_import_options(f, events=False)
     f.set_defaults(func=_fit_dmp)
@@ -195,12 +207,12 @@ def _add_tune(sub):
                                     "through batched MJX rollouts (jaxskill.tune) on training variations of the "
                                     "heavier band; evaluate the original, doubled and tuned profiles on held-out "
                                     "variations. Writes OUT/results.json and OUT/generalization.png.")
-    tu.add_argument("--band", type=float, default=20.0, help="band rating, pounds")
-    tu.add_argument("--train", type=int, default=8, help="training variations")
-    tu.add_argument("--test", type=int, default=32, help="held-out variations")
-    tu.add_argument("--steps", type=int, default=20, help="Adam steps")
-    tu.add_argument("--lr", type=float, default=0.1, help="Adam learning rate")
-    tu.add_argument("--seed", type=int, default=0)
+    tu.add_argument("--band", type=real(0.0, lo_open=True, unit="lb"), default=20.0, help="band rating, pounds, > 0")
+    tu.add_argument("--train", type=_COUNT, default=8, help="training variations, >= 1")
+    tu.add_argument("--test", type=_COUNT, default=32, help="held-out variations, >= 1")
+    tu.add_argument("--steps", type=_COUNT, default=20, help="Adam steps, >= 1")
+    tu.add_argument("--lr", type=real(0.0, lo_open=True), default=0.1, help="Adam learning rate, > 0")
+    tu.add_argument("--seed", type=_SEED, default=0, help="PRNG seed, an integer in [0, 2**63)")
     tu.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
     tu.add_argument("--quick", action="store_true", help="2 training, 8 held-out variations, 4 steps")
     tu.set_defaults(func=_tune)
@@ -216,7 +228,7 @@ def _add_experiments(sub):
     e.add_argument("--out", default="runs/experiments", help="output folder")
     e.add_argument("--quick", action="store_true", help="pass --quick to every script (CI sizes)")
     e.add_argument("--only", nargs="+", default=None, metavar="NAME", help="run only these (script stems)")
-    e.add_argument("--fields", type=int, default=6, help="numeric results shown per experiment")
+    e.add_argument("--fields", type=integer(0), default=6, help="numeric results shown per experiment, >= 0")
     e.set_defaults(func=_experiments)
 
 
