@@ -47,11 +47,14 @@ def read_events(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         try:
             t.append(float(r[it]) * scale)
             ax = r[ia].strip().upper()
-            a.append("XYZ".index(ax) if ax in ("X", "Y", "Z") else int(ax))
-            sg.append(int(float(r[isg])))
+            # compared as floats before any cast: int() would make an axis of 1.7 axis 1 and a sign of 0.5 zero
+            a.append(float("XYZ".index(ax)) if ax in ("X", "Y", "Z") else float(ax))
+            sg.append(float(r[isg]))
         except (ValueError, IndexError) as err:
             raise ValueError(f"{path}: event row {j} ({r}) is not 'onset, axis, sign' ({err}).") from None
-        if a[-1] not in (0, 1, 2) or sg[-1] not in (-1, 1):
+        if not np.isfinite(t[-1]):
+            raise ValueError(f"{path}: event row {j}: expected a finite onset, got {r[it]!r}.")
+        if a[-1] not in (0.0, 1.0, 2.0) or sg[-1] not in (-1.0, 1.0):
             raise ValueError(f"{path}: event row {j}: axis must be X/Y/Z (0/1/2) and sign +-1, got {r}.")
     return np.asarray(t, np.float64), np.asarray(a, np.int32), np.asarray(sg, np.int32)
 
@@ -67,6 +70,13 @@ def with_events(rec: Recording, report: ImportReport, onset, axis, sign, *, sour
     import equinox as eqx
 
     et = np.asarray(onset, np.float64) - report.t0
+    for name, v, allowed in (("axis", np.asarray(axis), (0, 1, 2)), ("sign", np.asarray(sign), (-1, 1))):
+        # checked before the int32 cast: an axis of 1.7 must not become 1
+        if v.shape != et.shape or not np.all(np.isin(v, allowed)):
+            raise ValueError(f"{source}: event {name}s must be {allowed}, one per onset ({et.shape}), got "
+                             f"{v.ravel()[:5].tolist()} of shape {v.shape}.")
+    if not np.all(np.isfinite(et)):
+        raise ValueError(f"{source}: event onsets must be finite, got {et[~np.isfinite(et)][:3].tolist()}.")
     t = np.asarray(rec.time, np.float64)
     inside = (et >= t[0]) & (et <= t[-1])
     if not inside.any():

@@ -19,6 +19,8 @@ import os
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
+
 from .c3d import from_c3d
 from .csv_import import from_csv
 from .csv_native import load_csv
@@ -89,6 +91,8 @@ def load_with_report(path: str | os.PathLike,
                              f"export); a jaxskill {path.suffix.lower()} recording needs none.")
         if options.events is not None:
             raise ValueError(f"events: {path} is a jaxskill recording with its own events.")
+        if fmt == "csv":
+            _check_side_file(path.with_suffix(".json"))
         return (load_npz if fmt == "npz" else load_csv)(path), None
     if fmt == "bag":
         bag = path.parent if path.is_file() and path.suffix.lower() in (".mcap", ".db3") else path
@@ -102,3 +106,30 @@ def load_with_report(path: str | os.PathLike,
         t, a, s = read_events(options.events)
         rec = with_events(rec, rep, t, a, s, source=str(options.events), protocol=options.protocol or None)
     return rec, rep
+
+
+def _check_side_file(side: Path) -> None:
+    """A CSV recording's JSON side file (events, ground truth, protocol) must be a JSON object; its event axes
+    and signs integers. Checked here, naming the file, before the CSV reader trusts it."""
+    import json
+
+    if not side.exists():
+        return
+    try:
+        d = json.loads(side.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{side}: not a JSON file ({err}).") from None
+    if not isinstance(d, dict):
+        raise ValueError(f"{side}: expected a JSON object (protocol, events, truth), got a {type(d).__name__}.")
+    if not isinstance(d.get("protocol", ""), str):
+        raise ValueError(f"{side}: 'protocol' must be a string, got {d['protocol']!r}.")
+    for k in ("event_time", "event_axis", "event_sign", "truth_M", "truth_B", "truth_K"):
+        if k in d:
+            try:
+                v = np.asarray(d[k], np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"{side}: '{k}' must be numbers, got {d[k]!r}.") from None
+            if k in ("event_axis", "event_sign") and not np.all(np.isin(v, (0, 1, 2) if k == "event_axis"
+                                                                         else (-1, 1))):
+                raise ValueError(f"{side}: '{k}' must hold {'0, 1 or 2' if k == 'event_axis' else '+1 or -1'}, "
+                                 f"got {d[k]!r}.")

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +22,9 @@ def save_npz(rec: Recording, path: str | os.PathLike) -> Path:
     validate(rec, source=str(path))
     arrays = {k: np.asarray(getattr(rec, k)) for k in _ARRAY_FIELDS if getattr(rec, k) is not None}
     units = {k: _si_unit(k) for k in arrays if _si_unit(k)}
-    meta = json.dumps({"protocol": rec.protocol, "units": units, "format": "jaxskill.recording/1"})
+    # time is stored from 0 (as the Recording holds it) and its absolute start in float64 beside it
+    meta = json.dumps({"protocol": rec.protocol, "units": units, "format": "jaxskill.recording/1",
+                       "t0": float(rec.t0)})
 
     def write(tmp):
         with open(tmp, "wb") as fh:
@@ -44,19 +48,26 @@ def load_npz(path: str | os.PathLike) -> Recording:
         with data:
             if "__meta__" not in data:
                 raise ValueError(f"{path}: missing '__meta__' entry; not a jaxskill recording.")
-            meta = json.loads(str(data["__meta__"]))
-            fields = {}
-            for k in data.files:
-                if k == "__meta__":
-                    continue
-                if k not in _ARRAY_FIELDS:
-                    raise ValueError(f"{path}: unknown field '{k}'; expected some of {list(_ARRAY_FIELDS)}.")
-                fields[k] = np.asarray(data[k])
+            try:  # members are read (and decompressed, CRC-checked) only here: a corrupt one fails here
+                meta = json.loads(str(data["__meta__"]))
+                fields = {k: np.asarray(data[k]) for k in data.files if k != "__meta__"}
+            except (OSError, EOFError, ValueError, zipfile.BadZipFile, zlib.error) as err:
+                raise ValueError(f"{path}: a corrupt or truncated .npz recording ({type(err).__name__}: "
+                                 f"{err}).") from err
+    if not isinstance(meta, dict) or not isinstance(meta.get("units", {}), dict):
+        raise ValueError(f"{path}: '__meta__' must be a JSON object with a 'units' object, got "
+                         f"{type(meta).__name__}.")
+    unknown = [k for k in fields if k not in _ARRAY_FIELDS]
+    if unknown:
+        raise ValueError(f"{path}: unknown field '{unknown[0]}'; expected some of {list(_ARRAY_FIELDS)}.")
+    t0 = meta.get("t0", 0.0)
+    if isinstance(t0, bool) or not isinstance(t0, (int, float)) or not np.isfinite(t0):
+        raise ValueError(f"{path}: '__meta__' field 't0' must be a finite number of seconds, got {t0!r}.")
     for k, unit in meta.get("units", {}).items():
         if k in fields:
             fields[k] = fields[k] * _factor(path, k, unit)
     for required in ("time", "position", "force"):
         if required not in fields:
             raise ValueError(f"{path}: required field '{required}' is missing.")
-    rec = _to_recording(fields, meta.get("protocol", ""))
+    rec = _to_recording(fields, str(meta.get("protocol", "")), t0=float(t0), source=str(path))
     return validate(rec, source=str(path))

@@ -61,6 +61,10 @@ class Recording(eqx.Module):
         truth_M, truth_B, truth_K: ``(3, 3)`` ground-truth endpoint impedance, or None.
         emg_fs: the sEMG rate in Hz when it has its own clock (static).
         protocol: ``"sin2"``, ``"pulses"`` or ``""`` (static).
+        t0: the absolute instant of ``time == 0`` on the source's clock, s (float64 on the host, static):
+            ``time`` and the event onsets count from it, so that float32 keeps their resolution when the
+            source's stamps are large (a clock started at 1000 s, UNIX epoch seconds ~1.7e9: float32 steps
+            there are 6e-5 s and 128 s).
     """
 
     time: Float[Array, " T"]
@@ -80,6 +84,7 @@ class Recording(eqx.Module):
     truth_K: Float[Array, "3 3"] | None = None
     emg_fs: float | None = eqx.field(static=True, default=None)
     protocol: str = eqx.field(static=True, default="")
+    t0: float = eqx.field(static=True, default=0.0)
 
     @property
     def emg_rate(self) -> float:
@@ -214,14 +219,32 @@ def _rate(t: np.ndarray) -> float:
     return float((t.size - 1) / (t[-1] - t[0])) if t.size > 1 and t[-1] > t[0] else float("nan")
 
 
-def _to_recording(fields: dict, protocol: str) -> Recording:
-    """A Recording from SI numpy arrays by field name; the rates follow from the time axes."""
-    conv: dict[str, Any] = {"fs": _rate(np.asarray(fields["time"]))}
+def _to_recording(fields: dict, protocol: str, *, t0: float = 0.0, source: str = "recording") -> Recording:
+    """A Recording from SI numpy arrays by field name; the rates follow from the time axes.
+
+    The clocks are shifted to start at 0 in float64 on the host, before the cast to JAX's float (float32): the
+    first sample's time is added to ``t0``. Event axes and signs are checked to be integers before their cast,
+    so that an axis of 1.7 is an error and not axis 1.
+    """
+    fields = dict(fields)
+    t = np.asarray(fields["time"], np.float64)
+    start = float(t[0]) if t.ndim == 1 and t.size and np.isfinite(t[0]) else 0.0
+    for k in ("time", "emg_time", "event_time"):
+        if k in fields:
+            fields[k] = np.asarray(fields[k], np.float64) - start
+    for k, allowed in (("event_axis", "0, 1 or 2 (X, Y, Z)"), ("event_sign", "+1 or -1")):
+        if k in fields:
+            v = np.asarray(fields[k])
+            if v.dtype.kind not in "iub" and (v.dtype.kind != "f" or not np.all(np.isfinite(v))
+                                              or not np.all(v == np.round(v))):
+                bad = v.ravel()[:5].tolist() if v.dtype.kind == "f" else v.dtype
+                raise ValueError(f"{source}: field '{k}' must hold the integers {allowed}, got {bad}.")
+    conv: dict[str, Any] = {"fs": _rate(fields["time"])}
     if "emg_time" in fields:
-        conv["emg_fs"] = _rate(np.asarray(fields["emg_time"]))
+        conv["emg_fs"] = _rate(fields["emg_time"])
     for k, v in fields.items():
         conv[k] = to_device(v, np.int32 if k in ("event_axis", "event_sign") else jnp.result_type(float))
-    return Recording(**conv, protocol=protocol)
+    return Recording(**conv, protocol=protocol, t0=float(t0) + start)
 
 
 def to_device(a, dtype) -> jax.Array:
