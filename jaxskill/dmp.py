@@ -158,8 +158,8 @@ def fit(y, dt: float, *, n_basis: int = 50, formulation: str = "park", reg: floa
     check_choice("formulation", formulation, set(FORMULATIONS))
     check_choice("method", method, {"ridge", "lwr"})
     check_positive("dt", dt)
-    if reg < 0:
-        raise ValueError(f"reg must be >= 0, got {reg}.")
+    if not (math.isfinite(reg) and reg >= 0):  # written so that NaN fails too
+        raise ValueError(f"reg must be a finite number >= 0, got {reg}.")
     if not isinstance(n_basis, (int, np.integer)) or n_basis < 2:
         raise ValueError(f"n_basis must be an integer >= 2, got {n_basis!r}.")
     y = as_float_array("y", y, min_ndim=1)

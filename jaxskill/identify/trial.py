@@ -17,7 +17,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .._checks import as_float_array, check_choice
 from .ols import _MODELS, ImpedanceFit, _qc_kernel, fit_impedance
-from .windows import _window_config, _windows
+from .windows import _finite_discard, _window_config, _windows
 
 __all__ = ["TrialImpedance", "identify", "CoupledImpedance", "identify_coupled"]
 
@@ -53,7 +53,7 @@ def identify(rec, *, protocol: str | None = None, model: str = "mbk", discard: f
     """
     check_choice("model", model, set(_MODELS))
     return _identify_kernel(rec, _window_config(rec, protocol, window_options), model,
-                            as_float_array("discard", discard), as_float_array("min_peak_force", min_peak_force),
+                            _finite_discard(discard), as_float_array("min_peak_force", min_peak_force),
                             as_float_array("min_peak_disp", min_peak_disp))
 
 
@@ -93,7 +93,7 @@ def identify_coupled(rec, *, protocol: str | None = None, discard: float = 0.0, 
     windows of a whole trial provides it. Use it when the robot lets the hand move off the perturbed
     axis (force pulses through a compliant controller), where per-axis fits mix in the coupling.
     """
-    return _coupled_kernel(rec, _window_config(rec, protocol, window_options), as_float_array("discard", discard))
+    return _coupled_kernel(rec, _window_config(rec, protocol, window_options), _finite_discard(discard))
 
 
 @eqx.filter_jit

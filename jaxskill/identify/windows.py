@@ -160,7 +160,16 @@ def perturbation_windows(rec, *, protocol: str | None = None, discard: float = 0
         **overrides: any of ``rate``, ``guard``, ``window``, ``baseline``, ``lowpass``, ``savgol``.
     """
     cfg = _window_config(rec, protocol, overrides)
-    return _windows_kernel(rec, as_float_array("discard", discard), cfg, bool(project))
+    return _windows_kernel(rec, _finite_discard(discard), cfg, bool(project))
+
+
+def _finite_discard(discard):
+    """``discard`` as a float array; a concrete NaN or inf is refused (NaN compares False with every onset, so
+    it would silently keep all windows)."""
+    d = as_float_array("discard", discard)
+    if not isinstance(d, jax.core.Tracer) and not bool(np.all(np.isfinite(np.asarray(d)))):
+        raise ValueError(f"discard must be a finite time in s, got {discard!r}.")
+    return d
 
 
 def _window_config(rec, protocol: str | None, overrides: dict) -> tuple:

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import zipfile
+import zlib
 from pathlib import Path
 
 import equinox as eqx
@@ -176,7 +178,10 @@ def load(path: str | os.PathLike) -> WindowSet:
             missing = [n for n in names if n not in data.files]
             if missing:
                 raise ValueError(f"{path} is not a window set: missing fields {missing}.")
-            ws = WindowSet(**{n: data[n] for n in names})
+            try:  # members are decompressed and CRC-checked only when read: a corrupt one fails here
+                ws = WindowSet(**{n: data[n] for n in names})
+            except (OSError, EOFError, ValueError, zipfile.BadZipFile, zlib.error) as err:
+                raise ValueError(f"{path}: a corrupt or truncated window set ({type(err).__name__}: {err}).") from err
     if ws.x.ndim != 3 or ws.x.shape[1:] != (WINDOW, CHANNELS_PINN):
         raise ValueError(f"{path}: x must have shape (N, {WINDOW}, {CHANNELS_PINN}), got {ws.x.shape}.")
     return ws

@@ -71,8 +71,8 @@ class TrainConfig:
             raise ValueError(f"targets must be 'true' or 'ols', got {self.targets!r}.")
         if self.physics not in ("row", "axis"):
             raise ValueError(f"physics must be 'row' or 'axis', got {self.physics!r}.")
-        if self.lam_max < 0:
-            raise ValueError(f"lam_max must be >= 0, got {self.lam_max}.")
+        if not (math.isfinite(self.lam_max) and self.lam_max >= 0):  # written so that NaN fails too
+            raise ValueError(f"lam_max must be a finite number >= 0, got {self.lam_max}.")
         if not self.physics_params or not set(self.physics_params) <= set(TARGETS):
             raise ValueError(f"physics_params must be a non-empty subset of {TARGETS}, got {self.physics_params!r} "
                              "(lam_max=0 turns the physics loss off).")
