@@ -167,7 +167,11 @@ def _finite_discard(discard):
     """``discard`` as a float array; a concrete NaN or inf is refused (NaN compares False with every onset, so
     it would silently keep all windows)."""
     d = as_float_array("discard", discard)
-    if not isinstance(d, jax.core.Tracer) and not bool(np.all(np.isfinite(np.asarray(d)))):
+    try:
+        concrete = np.asarray(d)
+    except jax.errors.TracerArrayConversionError:  # traced (under jit or vmap): checked by the caller's caller
+        return d
+    if not np.all(np.isfinite(concrete)):
         raise ValueError(f"discard must be a finite time in s, got {discard!r}.")
     return d
 

@@ -41,6 +41,7 @@ def load_npz(path: str | os.PathLike) -> Recording:
         raise FileNotFoundError(f"recording file not found: {path}")
     # our own handle: numpy leaves the file open when a truncated zip fails to parse
     with open(path, "rb") as fh:
+        _check_zip_header(path, fh)
         try:
             data = np.load(fh, allow_pickle=False)
         except Exception as err:  # zip errors, truncated files
@@ -71,3 +72,12 @@ def load_npz(path: str | os.PathLike) -> Recording:
             raise ValueError(f"{path}: required field '{required}' is missing.")
     rec = _to_recording(fields, str(meta.get("protocol", "")), t0=float(t0), source=str(path))
     return validate(rec, source=str(path))
+
+
+def _check_zip_header(path, fh) -> None:
+    """An .npz is a zip archive: anything else is refused here, since np.load would read it as a pickle and
+    answer with advice on loading it unsafely."""
+    head = fh.read(4)
+    fh.seek(0)
+    if head[:2] != b"PK":
+        raise ValueError(f"{path}: not an .npz file (expected a zip archive, got {len(head)} bytes {head!r}...).")

@@ -11,7 +11,7 @@ import numpy as np
 
 from .import_report import ImportReport
 from .loader import _is_bag, load_with_report
-from .npz import load_npz
+from .npz import _check_zip_header, load_npz
 from .options import ImportOptions, _resolve
 
 __all__ = ["Trajectory", "load_trajectory"]
@@ -141,6 +141,7 @@ def _npz_columns(path: Path, channels):
     """``(arrays by name, time or None, channels)`` of a ``.npz``: a jaxskill recording's fields
     (default channel ``position``) or its arrays."""
     with open(path, "rb") as fh:  # our own handle: numpy leaves it open when a truncated zip fails to parse
+        _check_zip_header(path, fh)
         try:
             npz = np.load(fh, allow_pickle=False)
         except Exception as err:  # zip errors, truncated or pickled files

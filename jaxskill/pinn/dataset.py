@@ -169,6 +169,9 @@ def load(path: str | os.PathLike) -> WindowSet:
     if not path.is_file():
         raise FileNotFoundError(f"no window set at {path}.")
     with open(path, "rb") as fh:  # our own handle: numpy leaves it open when a truncated zip fails to parse
+        if fh.read(2) != b"PK":  # not a zip: np.load would take it for a pickle and say so
+            raise ValueError(f"{path}: not a window set (.npz, a zip archive).")
+        fh.seek(0)
         try:
             npz = np.load(fh, allow_pickle=False)
         except Exception as err:  # zip errors, truncated files
