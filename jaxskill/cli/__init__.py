@@ -35,7 +35,9 @@ _NETWORKS_ONLY = {"train-pinn"}  # no MJX: XLA's fusion emitters stay on (faster
 # (AttributeError, KeyError, IndexError, a TypeError of Python's own) is a bug and keeps its traceback.
 _USER_ERRORS = (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, FileExistsError,
                 PermissionError, MemoryError)
-_NAMED_TYPE_ERROR = re.compile(r"^[A-Za-z_][\w.\[\]'\"]* must ")  # the library's "name must be ..." TypeErrors
+# The library's TypeErrors name what is wrong first ("path: ..." or "name must ..."); Python's own ("unsupported
+# operand type(s) for +: ...", "'NoneType' object is not subscriptable") and beartype's do not: those are bugs.
+_NAMED_TYPE_ERROR = re.compile(r"^(\S+: |[A-Za-z_][\w.\[\]'\"]* must )")
 
 
 def _message(err: BaseException) -> str:

@@ -82,6 +82,17 @@ def _check_outputs(args) -> None:
         if n < 2:
             raise ValueError(f"--duration/--fs: expected at least 2 samples, got {args.duration:g} s at "
                              f"{args.fs:g} Hz.")
+        import math
+
+        for flag, text, positive in (("--bag-rates", args.bag_rates, True), ("--bag-offsets", args.bag_offsets, False)):
+            for k, v in (_kv_list(text, flag[2:]) if text else {}).items():
+                try:
+                    x = float(v)
+                except (TypeError, ValueError):
+                    x = math.nan
+                if not math.isfinite(x) or (positive and not x > 0):
+                    raise ValueError(f"{flag}: expected a finite number{' > 0 (Hz)' if positive else ' (s)'} for "
+                                     f"{k}, got {v!r}.")
     folder = {"identify": "out", "train-pinn": "out", "pipeline": "out", "tune": "out", "experiments": "out"}
     file = {"simulate": ("out", "bag"), "fit-dmp": ("out",)}
     name = folder.get(args.command)
