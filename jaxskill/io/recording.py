@@ -64,7 +64,8 @@ class Recording(eqx.Module):
         t0: the absolute instant of ``time == 0`` on the source's clock, s (float64 on the host, static):
             ``time`` and the event onsets count from it, so that float32 keeps their resolution when the
             source's stamps are large (a clock started at 1000 s, UNIX epoch seconds ~1.7e9: float32 steps
-            there are 6e-5 s and 128 s).
+            there are 6e-5 s and 128 s). Static, so a recording of another ``t0`` compiles its own programs;
+            imported sources (bags, C3D, CSV exports) keep 0 here and give their start in ``ImportReport.t0``.
     """
 
     time: Float[Array, " T"]
