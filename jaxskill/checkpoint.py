@@ -12,12 +12,23 @@ leaves a folder that :func:`latest_step` or :func:`restore` take for a checkpoin
 such leftovers (one writer per directory is assumed). Before reading arrays, :func:`restore` compares the saved
 metadata, leaf paths, shapes and dtypes with the template (orbax itself would silently cast dtypes) and names
 what differs.
+
+Orbax checks no content: a flipped byte in an array file restored as weights of 1e38. So every step carries a
+manifest, ``<step>/jaxskill-manifest.json``, with the size and sha256 of each of its files, written last (after
+orbax's rename) and checked before anything is read; a damaged, truncated or missing file is a ValueError naming
+it. A step without a manifest is an older jaxskill's save or a save killed before its manifest: the newest step
+that has one is the latest; one newer than it is a leftover that the next :func:`save` removes; a directory whose
+steps all lack one is refused with what to do (:func:`write_manifest` vouches for trusted files). Steps are pruned
+by :func:`save` itself, after the new manifest is written, so a kill never leaves fewer whole steps than before.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import pathlib
+import shutil
 from typing import Any, NamedTuple
 
 import equinox as eqx
@@ -26,9 +37,13 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
-__all__ = ["save", "latest_step", "read_metadata", "restore"]
+__all__ = ["save", "latest_step", "read_metadata", "restore", "write_manifest", "verify_manifest", "clear",
+           "MANIFEST"]
 
 _ARRAYS, _METADATA = "arrays", "metadata"
+MANIFEST = "jaxskill-manifest.json"
+_MANIFEST_FORMAT = "jaxskill-manifest/1"
+_TMP = "orbax-checkpoint-tmp"  # orbax's marker in the names of unfinished step folders
 
 
 class _Flat(NamedTuple):
@@ -71,10 +86,127 @@ def _manager(directory: pathlib.Path, *, max_to_keep: int | None = None, create:
 
 
 def _steps(directory: pathlib.Path) -> list[int]:
+    """Every step orbax finished (renamed into place), with or without a manifest."""
     if not directory.is_dir():
         return []
     with _manager(directory) as manager:
         return sorted(manager.all_steps())
+
+
+def _hash(path: pathlib.Path) -> tuple[int, str]:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return path.stat().st_size, digest.hexdigest()
+
+
+def _files(step_dir: pathlib.Path) -> list[str]:
+    """The step's files (relative POSIX paths), not the manifest nor its temporary file."""
+    return sorted(p.relative_to(step_dir).as_posix() for p in step_dir.rglob("*")
+                  if p.is_file() and not p.name.startswith((MANIFEST, f".{MANIFEST}")))
+
+
+def write_manifest(step_dir) -> pathlib.Path:
+    """Write ``<step_dir>/jaxskill-manifest.json``: size and sha256 of every file of the step folder.
+
+    :func:`save` calls it; call it yourself only to vouch for a step saved without one (an older jaxskill's
+    checkpoint or estimator whose files you trust). Written to a temporary file and renamed, so a kill leaves
+    the old manifest or none, never half of one."""
+    step_dir = pathlib.Path(step_dir).absolute()
+    if not step_dir.is_dir():
+        raise FileNotFoundError(f"no checkpoint step folder {step_dir}")
+    files = {}
+    for rel in _files(step_dir):
+        size, digest = _hash(step_dir / rel)
+        files[rel] = {"bytes": size, "sha256": digest}
+    tmp, path = step_dir / f".{MANIFEST}.tmp", step_dir / MANIFEST
+    with open(tmp, "w") as fh:
+        json.dump({"format": _MANIFEST_FORMAT, "files": files}, fh, indent=1, sort_keys=True)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def _no_manifest_hint(directory: pathlib.Path, steps: list[int]) -> str:
+    return (f"{directory} holds checkpoint step(s) {steps} without a {MANIFEST} (saved by an older jaxskill, or "
+            "killed before its manifest was written), so their files cannot be checked: start over (jaxskill "
+            "train-pinn --restart; re-save or retrain an estimator) or, if you trust the files, vouch for them "
+            f"with jaxskill.checkpoint.write_manifest('{directory / str(steps[-1])}')")
+
+
+def verify_manifest(step_dir, *, where: str | None = None) -> None:
+    """Check every file listed in ``<step_dir>``'s manifest against its size and sha256.
+
+    Raises:
+        ValueError: the manifest is missing or unreadable, or a file is missing, truncated or altered (one line
+            naming the file with the expected and found size and hash; ``where`` prefixes it).
+    """
+    step_dir = pathlib.Path(step_dir).absolute()
+    where = where or f"checkpoint step {step_dir.name} in {step_dir.parent}"
+    path = step_dir / MANIFEST
+    if not path.is_file():
+        raise ValueError(_no_manifest_hint(step_dir.parent, [int(step_dir.name)]) if step_dir.name.isdigit()
+                         else f"{where}: no {MANIFEST}; its files cannot be checked")
+    try:
+        doc = json.loads(path.read_text())
+        files = doc["files"] if isinstance(doc, dict) and doc.get("format") == _MANIFEST_FORMAT else None
+        if not isinstance(files, dict) or not files:
+            raise ValueError(f"not a {_MANIFEST_FORMAT} manifest")
+        listed = {str(rel): (int(entry["bytes"]), str(entry["sha256"])) for rel, entry in files.items()}
+    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{where}: file {MANIFEST} is corrupt: expected a {_MANIFEST_FORMAT} JSON manifest, "
+                         f"found an unreadable one ({err})") from err
+    for rel, (size, digest) in sorted(listed.items()):
+        file = step_dir / rel
+        if not file.is_file():
+            raise ValueError(f"{where}: file {rel} is missing: expected {size} bytes, sha256 {digest[:16]}")
+        found = _hash(file)
+        if found != (size, digest):
+            raise ValueError(f"{where}: file {rel} is corrupt: expected {size} bytes, sha256 {digest[:16]}, "
+                             f"found {found[0]} bytes, sha256 {found[1][:16]}")
+
+
+def _whole(directory: pathlib.Path) -> tuple[list[int], list[int]]:
+    """``(steps with a manifest, all finished steps)``."""
+    steps = _steps(directory)
+    return [s for s in steps if (directory / str(s) / MANIFEST).is_file()], steps
+
+
+def _pick(directory: pathlib.Path, step: int | None) -> int:
+    """The step to read (default: the newest with a manifest), its files verified."""
+    whole, steps = _whole(directory)
+    if not steps:
+        missing = "" if directory.is_dir() else " (no such directory)"
+        raise FileNotFoundError(f"no checkpoint in {directory}{missing}")
+    if not whole and step is None:
+        raise ValueError(_no_manifest_hint(directory, steps))
+    step = whole[-1] if step is None else int(step)
+    if step not in steps:
+        raise FileNotFoundError(f"no checkpoint step {step} in {directory}; it has steps {steps}")
+    verify_manifest(directory / str(step), where=f"checkpoint step {step} in {directory}")
+    return step
+
+
+def clear(directory) -> list[pathlib.Path]:
+    """Delete this module's checkpoints in ``directory``: step folders orbax finished (``<step>/`` with its
+    ``_CHECKPOINT_METADATA``) and unfinished ones (``<step>.orbax-checkpoint-tmp*``); anything else is left,
+    and the directory itself is removed only when that leaves it empty. Returns what was deleted."""
+    directory = pathlib.Path(directory).absolute()
+    if not directory.is_dir():
+        return []
+    gone = []
+    for p in sorted(directory.iterdir()):
+        step = p.name.split(".", 1)[0]
+        ours = p.is_dir() and not p.is_symlink() and step.isdigit() and (
+            (p.name == step and (p / "_CHECKPOINT_METADATA").is_file()) or p.name.startswith(f"{step}.{_TMP}"))
+        if ours:
+            shutil.rmtree(p)
+            gone.append(p)
+    if not any(directory.iterdir()):
+        directory.rmdir()
+    return gone
 
 
 def save(directory, step: int, items: dict, metadata: dict, *, max_to_keep: int = 3) -> pathlib.Path:
@@ -115,36 +247,41 @@ def save(directory, step: int, items: dict, metadata: dict, *, max_to_keep: int 
         arrays[name] = dict(zip(flat.paths, flat.leaves))
     if not any(arrays.values()):
         raise ValueError(f"checkpoint items for {directory} hold no arrays: {sorted(items)}")
-    existing = _steps(directory)
+    whole, existing = _whole(directory)
+    for leftover in (s for s in existing if whole and s > whole[-1]):  # killed before its manifest (one writer)
+        shutil.rmtree(directory / str(leftover))
+    existing = [s for s in existing if not whole or s <= whole[-1]]
     if existing and step <= existing[-1]:
         raise ValueError(f"checkpoint step {step} is not newer than the latest step {existing[-1]} in {directory}; "
                          "steps must increase (use a new directory or delete the newer steps)")
     args = ocp.args.Composite(**{_ARRAYS: ocp.args.StandardSave(arrays), _METADATA: ocp.args.JsonSave(metadata)})
-    with _manager(directory, max_to_keep=max_to_keep, create=True) as manager:
+    with _manager(directory, create=True) as manager:  # no max_to_keep: pruned below, once the manifest is in
         manager.save(step, args=args, force=True)  # without force, orbax silently skips steps <= its latest
         manager.wait_until_finished()
+    write_manifest(directory / str(step))
+    for old in [*existing, step][:-max_to_keep]:
+        shutil.rmtree(directory / str(old))
     return directory / str(step)
 
 
 def latest_step(directory) -> int | None:
     """Newest complete checkpoint step in ``directory``; ``None`` if it has none or does not exist.
 
-    Folders of unfinished saves (orbax's ``*.orbax-checkpoint-tmp*``) are not counted.
+    Folders of unfinished saves (orbax's ``*.orbax-checkpoint-tmp*``) and steps without a manifest are not
+    counted; a directory whose steps all lack one raises ValueError (what to do is in the message).
     """
-    steps = _steps(pathlib.Path(directory).absolute())
-    return steps[-1] if steps else None
+    directory = pathlib.Path(directory).absolute()
+    whole, steps = _whole(directory)
+    if steps and not whole:
+        raise ValueError(_no_manifest_hint(directory, steps))
+    return whole[-1] if whole else None
 
 
 def read_metadata(directory, *, step: int | None = None) -> tuple[dict, int]:
     """``(metadata, step)`` of checkpoint ``step`` (default: the latest), without reading any array; what a
     caller needs to build the templates for :func:`restore`. Errors as in :func:`restore`."""
     directory = pathlib.Path(directory).absolute()
-    steps = _steps(directory)
-    if not steps:
-        raise FileNotFoundError(f"no checkpoint in {directory}{'' if directory.is_dir() else ' (no such directory)'}")
-    step = steps[-1] if step is None else int(step)
-    if step not in steps:
-        raise FileNotFoundError(f"no checkpoint step {step} in {directory}; it has steps {steps}")
+    step = _pick(directory, step)
     with _manager(directory) as manager:
         try:
             metadata = manager.restore(step, args=ocp.args.Composite(**{_METADATA: ocp.args.JsonRestore()}))[_METADATA]
@@ -195,7 +332,7 @@ def restore(directory, like: dict, *, step: int | None = None, expect: dict | No
             initialised model and its optimizer state; array leaves may be ``jax.ShapeDtypeStruct``, as from
             ``eqx.filter_eval_shape``). Its non-array parts are kept; static fields are not compared (put what
             must match into the metadata and pass it as ``expect``). All saved items must be in ``like``.
-        step: which step to read; ``None`` reads the latest.
+        step: which step to read; ``None`` reads the latest (:func:`latest_step`).
         expect: metadata entries the checkpoint must have (compared after a JSON round trip).
 
     Returns:
@@ -207,17 +344,12 @@ def restore(directory, like: dict, *, step: int | None = None, expect: dict | No
         ValueError: the metadata disagrees with ``expect`` (names each key with saved and expected value); the item
             names or an item's leaves differ from the template (names the item and the first differing leaf path);
             a leaf's shape or dtype differs (names item, leaf path, saved and expected shape/dtype); a 64-bit leaf
-            is restored with x64 off; the step is corrupt or unreadable (chained to orbax's error).
+            is restored with x64 off; a file of the step differs from its manifest or the step has none (names
+            the file, expected and found size and sha256); the step is unreadable (chained to orbax's error).
     """
     directory = pathlib.Path(directory).absolute()
     _check_names(directory, "templates", like)
-    steps = _steps(directory)
-    if not steps:
-        missing = "" if directory.is_dir() else " (no such directory)"
-        raise FileNotFoundError(f"no checkpoint in {directory}{missing}")
-    step = steps[-1] if step is None else int(step)
-    if step not in steps:
-        raise FileNotFoundError(f"no checkpoint step {step} in {directory}; it has steps {steps}")
+    step = _pick(directory, step)
     where = f"checkpoint step {step} in {directory}"
     corrupt = f"{where} is corrupt or unreadable"
     templates = {name: _flatten(name, tree) for name, tree in like.items()}

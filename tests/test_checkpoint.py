@@ -197,6 +197,10 @@ def _overwrite_metadata(step_dir: pathlib.Path):
 def test_corrupt_checkpoint(x64, tmp_path, damage):
     step_dir = checkpoint.save(tmp_path, 7, _make(0), META)
     damage(step_dir)
+    with pytest.raises(ValueError, match=r"checkpoint step 7 in .*: file (arrays|metadata)/.* is corrupt: expected"):
+        checkpoint.restore(tmp_path, _make(1))
+    # damage the manifest vouches for (written after it) still fails cleanly, with orbax's error chained
+    checkpoint.write_manifest(step_dir)
     with pytest.raises(ValueError, match=r"checkpoint step 7 in .* is corrupt or unreadable: ") as err:
         checkpoint.restore(tmp_path, _make(1))
     assert str(tmp_path) in str(err.value) and err.value.__cause__ is not None
