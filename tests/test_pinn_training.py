@@ -130,7 +130,7 @@ def test_fit_learns_checkpoints_and_resumes(windows, tmp_path):
     pred = T.predict(resumed.model, resumed.state, resumed.norm, val.x)
     np.testing.assert_allclose(pred, T.predict(full.model, full.state, full.norm, val.x), rtol=1e-5)
     # a checkpoint of another architecture is refused, naming what differs
-    with pytest.raises(ValueError, match="architecture"):
+    with pytest.raises(ValueError, match="refusing to resume .* config.kind: saved 'pinn', given 'mlp'"):
         T.fit(train, val, dataclasses.replace(cfg, kind="mlp"), checkpoint_dir=ckpt, progress=False)
     # the estimator round-trips bit-exactly through save / load
     T.save_estimator(tmp_path / "est", resumed, cfg)

@@ -21,6 +21,7 @@ failing windows are kept and flagged in ``qc`` so nothing is dropped silently.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import os
 from pathlib import Path
 
@@ -107,6 +108,18 @@ def pulse_frame(ws: WindowSet):
     return tuple(sign[:, None, :] * pick(first) for first in (6, 3, 0))  # acc, vel, disp
 
 
+def fingerprint(ws: WindowSet) -> str:
+    """sha256 (hex) of every field of ``ws``: names, dtypes, shapes and bytes. A checkpoint records it for its
+    training and validation windows, so a run is never resumed on other windows (whose "held-out" test windows
+    could then overlap the ones it trained on)."""
+    digest = hashlib.sha256()
+    for f in dataclasses.fields(ws):
+        a = np.ascontiguousarray(np.asarray(getattr(ws, f.name)))
+        digest.update(f"{f.name}:{a.dtype.str}:{a.shape};".encode())
+        digest.update(a.tobytes())
+    return digest.hexdigest()
+
+
 def concatenate(sets) -> WindowSet:
     """One :class:`WindowSet` from several."""
     return jax.tree.map(lambda *a: np.concatenate(a), *sets)
@@ -182,5 +195,5 @@ def load(path: str | os.PathLike) -> WindowSet:
     return ws
 
 
-__all__ = ["WindowSet", "pulse_windows", "concatenate", "pulse_frame", "channel_indices", "CHANNEL_GROUPS",
-           "MLP_GROUPS", "PINN_GROUPS", "RATE", "save", "load"]
+__all__ = ["WindowSet", "pulse_windows", "concatenate", "fingerprint", "pulse_frame", "channel_indices",
+           "CHANNEL_GROUPS", "MLP_GROUPS", "PINN_GROUPS", "RATE", "save", "load"]

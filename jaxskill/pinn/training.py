@@ -7,14 +7,16 @@ Batches of 64 drawn without replacement each epoch (the remainder that does not 
 next epoch's shuffle), up to 300 epochs, early stopping with patience 30 on the validation objective at full
 lambda; the best epoch's weights are returned. The whole train step is one jitted function
 (:func:`make_train_step`). With ``checkpoint_dir`` every epoch is saved with orbax and an interrupted run
-resumes from the last one.
+resumes from the last one, only on the same windows and settings: the checkpoint records the config and a
+fingerprint (sha256) of the training and validation windows, and resuming with others is refused with the
+difference named.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -27,7 +29,7 @@ import optax
 from jaxtyping import Array, Float
 
 from .. import checkpoint
-from .dataset import CHANNEL_GROUPS, MLP_GROUPS, PINN_GROUPS, WindowSet, channel_indices, pulse_frame
+from .dataset import CHANNEL_GROUPS, MLP_GROUPS, PINN_GROUPS, WindowSet, channel_indices, fingerprint, pulse_frame
 from .models import TARGETS, TCNMLP, TCNPINN, WINDOW, Metrics, apply, data_loss, metrics, physics_loss, physics_weight
 
 _AXIS = channel_indices("axis")
@@ -319,6 +321,27 @@ class TrainResult(eqx.Module):
     seconds: float = eqx.field(static=True)
 
 
+def _check_resume(checkpoint_dir, saved: dict, config: dict, data: dict) -> None:
+    """Refuse to resume a checkpoint trained on other windows or settings, naming each difference."""
+    diffs = []
+    saved_config = saved.get("config")
+    saved_config = saved_config if isinstance(saved_config, dict) else {}
+    for key in sorted(set(saved_config) | set(config)):
+        was, now = saved_config.get(key, "<none>"), config.get(key, "<none>")
+        if was != now:
+            diffs.append(f"config.{key}: saved {was!r}, given {now!r}")
+    saved_data = saved.get("data")
+    saved_data = saved_data if isinstance(saved_data, dict) else {}
+    for name, what in (("train", "training"), ("val", "validation")):
+        if saved_data.get(name) != data[name]:
+            was = str(saved_data[name])[:8] if name in saved_data else "none recorded"
+            diffs.append(f"{what} windows differ: saved {was}, given {data[name][:8]}")
+    if diffs:
+        raise ValueError(f"{checkpoint_dir}: refusing to resume a run trained on other data or settings: "
+                         + "; ".join(diffs) + " (start over with `jaxskill train-pinn --restart`, or pass another "
+                         "checkpoint_dir)")
+
+
 _HISTORY = ("train_total", "train_data", "train_phys", "val_total", "val_data", "val_phys", "lam")
 
 
@@ -330,7 +353,9 @@ def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *
         train, val: window sets (only their QC-passed windows should be passed; see ``WindowSet.qc``).
         config: model, inputs, targets, lambda and optimizer settings.
         checkpoint_dir: save every epoch there (orbax) and resume from its latest checkpoint; a checkpoint
-            of another architecture or input set is refused with the difference named.
+            of another config (architecture, inputs, any setting) or of other training or validation windows
+            (by :func:`jaxskill.pinn.dataset.fingerprint`) is refused with the difference named, and one whose
+            files differ from its manifest with the file named.
         progress: a tqdm bar over epochs with the running losses.
         max_epochs_this_call: stop after this many epochs in this call (a checkpointed run continues on
             the next call); for tests of resumption.
@@ -362,12 +387,15 @@ def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *
     history = {k: [] for k in _HISTORY}
     best = (model, state)
     best_val, best_epoch, epoch0 = math.inf, -1, 0
-    meta = {**config.metadata(), "config": dataclasses.asdict(config)}
-    if checkpoint_dir is not None and checkpoint.latest_step(checkpoint_dir) is not None:
+    meta = {**config.metadata(), "config": json.loads(json.dumps(dataclasses.asdict(config))),
+            "data": {"train": fingerprint(train), "val": fingerprint(val)}}
+    if checkpoint_dir is not None and (last := checkpoint.latest_step(checkpoint_dir)) is not None:
+        _check_resume(checkpoint_dir, checkpoint.read_metadata(checkpoint_dir, step=last)[0], meta["config"],
+                      meta["data"])
         like = {"model": model, "state": state, "opt_state": opt_state, "best_model": model, "best_state": state,
                 "norm": norm}
-        items, saved, step = checkpoint.restore(checkpoint_dir, like, expect={**config.metadata(),
-                                                                              "config": meta["config"]})
+        items, saved, step = checkpoint.restore(checkpoint_dir, like, step=last,
+                                                expect={**config.metadata(), "config": meta["config"]})
         model, state, opt_state = items["model"], items["state"], items["opt_state"]
         best, norm = (items["best_model"], items["best_state"]), items["norm"]
         history = {k: list(saved["history"][k]) for k in _HISTORY}
@@ -422,19 +450,18 @@ def fit(train: WindowSet, val: WindowSet, config: TrainConfig = TrainConfig(), *
 
 def save_estimator(directory, result: TrainResult, config: TrainConfig, extra: dict | None = None) -> Path:
     """Write a trained estimator (best weights, BatchNorm state, normalization) as an orbax checkpoint in
-    ``directory``, replacing one already there (written beside it first, then swapped in)."""
+    ``directory``, replacing one already there.
+
+    The new estimator is a new, newer step of the same checkpoint folder (the best epoch, or one past the
+    step already there), with its manifest; the old step is removed only after that. A kill at any moment
+    leaves the old estimator loadable (a newer step without manifest is ignored) or, if there was none, a
+    folder :func:`load_estimator` refuses clearly; no sibling temp folder is ever made."""
     directory = Path(directory)
     items = {"model": result.model, "state": result.state, "norm": result.norm}
     meta = {**config.metadata(), "config": dataclasses.asdict(config), "best_epoch": result.best_epoch,
             **(extra or {})}
-    fresh, old = directory.with_name(directory.name + ".new"), directory.with_name(directory.name + ".old")
-    for stale in (fresh, old):
-        shutil.rmtree(stale, ignore_errors=True)
-    checkpoint.save(fresh, max(result.best_epoch, 0), items, meta, max_to_keep=1)
-    if directory.exists():
-        directory.rename(old)
-    fresh.rename(directory)
-    shutil.rmtree(old, ignore_errors=True)
+    on_disk = [int(p.name) for p in directory.iterdir() if p.name.isdigit()] if directory.is_dir() else []
+    checkpoint.save(directory, max(result.best_epoch, 0, *(s + 1 for s in on_disk)), items, meta, max_to_keep=1)
     return directory
 
 
@@ -455,7 +482,8 @@ def config_from_metadata(meta: dict) -> TrainConfig:
 
 
 def load_estimator(directory):
-    """``(model, state, norm, metadata)`` of an estimator written by :func:`save_estimator`."""
+    """``(model, state, norm, metadata)`` of an estimator written by :func:`save_estimator`; its files are
+    checked against the manifest first (a damaged or missing file, or no manifest, is a ValueError naming it)."""
     meta, step = checkpoint.read_metadata(directory)
     config = config_from_metadata(meta)
     model, state = _fresh(config, jax.random.PRNGKey(0))
