@@ -1,6 +1,7 @@
 """The ``train-pinn`` command: a window set (saved, or made from synthetic subjects by Srivastava 2025's protocol),
-its QC-passed windows split 80/10/10, the TCN-PINN or TCN-MLP trained with checkpoints (a rerun resumes), and
-the held-out MAE, nMAE and R2 of M, D, K written beside the estimator.
+its QC-passed windows split 80/10/10, the TCN-PINN or TCN-MLP trained with checkpoints (a rerun resumes, only on
+the same windows and settings, so the held-out windows are never ones it trained on; ``--restart`` starts
+over), and the held-out MAE, nMAE and R2 of M, D, K written beside the estimator.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ def _train_pinn(args) -> int:
     import jax
     import numpy as np
 
-    from jaxskill import io, plot
+    from jaxskill import checkpoint, io, plot
     from jaxskill.pinn import dataset, training
     from jaxskill.synth import human, pinn_windows
 
@@ -40,6 +41,9 @@ def _train_pinn(args) -> int:
                                targets=args.targets, max_epochs=args.epochs, patience=args.patience,
                                warmup_epochs=min(30, max(1, args.epochs // 10)), batch_size=args.batch_size,
                                seed=args.seed, physics=args.physics)
+    if args.restart:  # only the checkpoint module's own step folders: anything else in there is the user's
+        gone = checkpoint.clear(out / "checkpoints")
+        print(f"--restart: deleted {len(gone)} checkpoint folder(s) in {out / 'checkpoints'}")
     res = training.fit(train, val, cfg, checkpoint_dir=out / "checkpoints")
     m, _ = training.evaluate(res.model, res.state, res.norm, test, cfg.targets)
     scores = {"mae": np.asarray(m.mae).tolist(), "nmae": np.asarray(m.nmae).tolist(), "r2": np.asarray(m.r2).tolist()}

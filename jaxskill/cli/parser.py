@@ -143,6 +143,10 @@ def _add_train_pinn(sub):
     t.add_argument("--patience", type=int, default=30, help="early-stopping patience, epochs")
     t.add_argument("--batch-size", type=int, default=64)
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--restart", action="store_true",
+                   help="start over: delete the checkpoints in OUT/checkpoints first (only the program's own step "
+                        "folders) instead of resuming; needed when the windows or settings differ from the "
+                        "checkpoint's, which a resume refuses")
     t.set_defaults(func=_train_pinn)
 
 
