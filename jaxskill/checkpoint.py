@@ -107,6 +107,11 @@ def _files(step_dir: pathlib.Path) -> list[str]:
                   if p.is_file() and not p.name.startswith((MANIFEST, f".{MANIFEST}")))
 
 
+def _self_hash(files: dict) -> str:
+    """The manifest's own checksum: a flipped byte in it is then blamed on it, not on the file it lists."""
+    return hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()
+
+
 def write_manifest(step_dir) -> pathlib.Path:
     """Write ``<step_dir>/jaxskill-manifest.json``: size and sha256 of every file of the step folder.
 
@@ -122,7 +127,8 @@ def write_manifest(step_dir) -> pathlib.Path:
         files[rel] = {"bytes": size, "sha256": digest}
     tmp, path = step_dir / f".{MANIFEST}.tmp", step_dir / MANIFEST
     with open(tmp, "w") as fh:
-        json.dump({"format": _MANIFEST_FORMAT, "files": files}, fh, indent=1, sort_keys=True)
+        json.dump({"format": _MANIFEST_FORMAT, "files": files, "sha256": _self_hash(files)}, fh, indent=1,
+                  sort_keys=True)
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
@@ -154,10 +160,13 @@ def verify_manifest(step_dir, *, where: str | None = None) -> None:
         files = doc["files"] if isinstance(doc, dict) and doc.get("format") == _MANIFEST_FORMAT else None
         if not isinstance(files, dict) or not files:
             raise ValueError(f"not a {_MANIFEST_FORMAT} manifest")
+        if doc.get("sha256") != _self_hash(files):
+            raise ValueError(f"its checksum is {str(doc.get('sha256'))[:16]}, its contents hash to "
+                             f"{_self_hash(files)[:16]}")
         listed = {str(rel): (int(entry["bytes"]), str(entry["sha256"])) for rel, entry in files.items()}
     except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError) as err:
         raise ValueError(f"{where}: file {MANIFEST} is corrupt: expected a {_MANIFEST_FORMAT} JSON manifest, "
-                         f"found an unreadable one ({err})") from err
+                         f"found a damaged one ({err})") from err
     for rel, (size, digest) in sorted(listed.items()):
         file = step_dir / rel
         if not file.is_file():
