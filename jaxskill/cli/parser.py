@@ -153,6 +153,10 @@ def _add_train_pinn(sub):
     t.add_argument("--patience", type=_COUNT, default=30, help="early-stopping patience, epochs, >= 1")
     t.add_argument("--batch-size", type=_COUNT, default=64, help="windows per batch, >= 1")
     t.add_argument("--seed", type=_SEED, default=0, help="PRNG seed, an integer in [0, 2**63)")
+    t.add_argument("--restart", action="store_true",
+                   help="start over: delete the checkpoints in OUT/checkpoints first (only the program's own step "
+                        "folders) instead of resuming; needed when the windows or settings differ from the "
+                        "checkpoint's, which a resume refuses")
     t.set_defaults(func=_train_pinn)
 
 
