@@ -1,6 +1,8 @@
 """What several commands share: the import flags turned into :class:`jaxskill.io.ImportOptions` (``KEY=VALUE,...``
-lists where ``+`` joins several sources, or a JSON object or file), and the default output paths
-(``RECORDING.identify`` or ``TRAJECTORY.dmp.npz`` beside the input, ``runs/<timestamp>``).
+lists where ``+`` joins several sources, or a JSON object or file), the default output paths
+(``RECORDING.identify`` or ``TRAJECTORY.dmp.npz`` beside the input, the whole input name but its last suffix;
+``runs/<timestamp>``), and what counts as a command's own earlier output (:func:`own_recording`, :func:`own_dmp`)
+for :func:`jaxskill.io.outputs.check_output`.
 """
 
 from __future__ import annotations
@@ -52,9 +54,51 @@ def _import_options(args):
 
 
 def _default_out(path, tag):
+    """``trial.v1.npz`` -> ``trial.v1<tag>`` (only the last suffix goes, so ``trial.v1.npz`` and ``trial.v2.csv``
+    never share an output); a bag's .db3/.mcap file stands for its folder."""
     path = Path(path)
     base = path.parent if path.is_file() and path.suffix.lower() in (".mcap", ".db3") else path
-    return base.with_name(base.name.split(".")[0] + tag) if base.suffix else base.with_name(base.name + tag)
+    return base.with_name(base.stem + tag) if base.suffix else base.with_name(base.name + tag)
+
+
+def _loads(load, path) -> bool:
+    try:
+        load(path)
+    except (ValueError, TypeError, KeyError, OSError):
+        return False
+    return True
+
+
+def own_recording(path: Path) -> bool:
+    """``path`` is a recording jaxskill wrote (.npz with its ``__meta__``, or a .csv set with its JSON side file
+    in the jaxskill format): one ``simulate`` may replace under --force."""
+    import json
+
+    from jaxskill import io
+
+    if not path.is_file():
+        return False
+    if path.suffix.lower() == ".csv":
+        try:
+            side = json.loads(path.with_suffix(".json").read_text())
+        except (OSError, ValueError):
+            return False
+        return isinstance(side, dict) and side.get("format") == "jaxskill.recording/1" and _loads(io.load_csv, path)
+    return _loads(io.load_npz, path)
+
+
+def own_dmp(path: Path) -> bool:
+    """``path`` is a DMP model file (it loads with :func:`jaxskill.dmp.load`)."""
+    from jaxskill import dmp
+
+    return path.is_file() and _loads(dmp.load, path)
+
+
+def own_run(kind: str, *legacy: str):
+    """Recognise a run folder: its marker of ``kind``, or (written before markers) any of the ``legacy`` files."""
+    from jaxskill.io.outputs import is_own_dir
+
+    return lambda p: p.is_dir() and (is_own_dir(p, kind) or any((p / f).exists() for f in legacy))
 
 
 def _timestamped_out(out):

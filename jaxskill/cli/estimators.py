@@ -1,6 +1,7 @@
 """The ``train-pinn`` command: a window set (saved, or made from synthetic subjects by Srivastava 2025's protocol),
 its QC-passed windows split 80/10/10, the TCN-PINN or TCN-MLP trained with checkpoints (a rerun resumes), and
-the held-out MAE, nMAE and R2 of M, D, K written beside the estimator.
+the held-out MAE, nMAE and R2 of M, D, K written beside the estimator. OUT must be new, empty or an earlier
+train-pinn folder (which is resumed, not replaced), and not the window set itself.
 """
 
 from __future__ import annotations
@@ -16,11 +17,18 @@ def _train_pinn(args) -> int:
     import numpy as np
 
     from jaxskill import io, plot
+    from jaxskill.io.outputs import write_marker
     from jaxskill.pinn import dataset, training
     from jaxskill.synth import human, pinn_windows
 
+    from .common import own_run
+
     out = Path(args.out)
+    # resumed, never replaced: an own earlier folder passes as if forced; anything else of the user's is refused
+    io.check_output(out, kind="train-pinn", inputs=[args.windows], force=True,
+                    own=own_run("train-pinn", "checkpoints", "estimator"), what="OUT")
     out.mkdir(parents=True, exist_ok=True)
+    write_marker(out, "train-pinn")
     if args.windows is not None:
         ws = dataset.load(args.windows)
     else:

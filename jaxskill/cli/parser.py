@@ -58,6 +58,14 @@ def _add_import_options(p, events: bool = True):
                    help="NaN samples (occluded markers): fail, or bridge linearly and report")
 
 
+def _add_force(p, what: str) -> None:
+    """``--force``: the one flag that lets a command replace an existing output, and only its own earlier one."""
+    p.add_argument("--force", action="store_true",
+                   help=f"replace {what} if it is this command's own earlier output; without it an existing output "
+                        f"is refused, and anything else there (a file or folder jaxskill did not write) or an "
+                        f"output that is an input is refused even with it")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __doc__ as commands  # the package docstring: the command list
 
@@ -90,6 +98,8 @@ def _add_simulate(sub):
                    help="device rates (default force=1000,position=240,joint_angles=200,emg=2000,command=200)")
     s.add_argument("--bag-offsets", default=None, metavar="ROLE=S,...",
                    help="devices whose clock runs ahead, e.g. emg=0.05 (correct with identify --offsets /emg=0.05)")
+    _add_force(s, "OUT (a jaxskill .npz recording, or a .csv set with its .json and .emg.csv) and the --bag "
+                  "folder (a bag written by jaxskill simulate)")
     s.set_defaults(func=_simulate)
 
 
@@ -111,7 +121,9 @@ def _add_identify(sub):
                    help="default: the protocol stored in the recording")
     i.add_argument("--model", choices=["mbk", "bk", "k"], default="mbk")
     i.add_argument("--discard", type=float, default=5.0, help="ignore onsets before this time, s (default 5)")
-    i.add_argument("--out", default=None, help="output folder (default RECORDING.identify beside it)")
+    i.add_argument("--out", default=None,
+                   help="output folder (default RECORDING.identify beside it: the whole name but its last suffix)")
+    _add_force(i, "the output folder (one an earlier identify wrote)")
     _add_import_options(i)
     i.set_defaults(func=_identify)
 
@@ -160,6 +172,7 @@ def _add_pipeline(sub):
     pl.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
     pl.add_argument("--quick", action="store_true",
                     help="small sizes: 1 trial of 15 s per level, 8 variations, 4 Adam steps on 2")
+    _add_force(pl, "the output folder (one an earlier pipeline wrote)")
     pl.set_defaults(func=_pipeline)
 
 
@@ -183,6 +196,7 @@ def _add_fit_dmp(sub):
     f.add_argument("--method", choices=["ridge", "lwr"], default="ridge")
     f.add_argument("--reg", type=float, default=0.0, help="ridge regularization")
     f.add_argument("--out", default=None, help="output .npz (default TRAJECTORY.dmp.npz); the plot goes to OUT.png")
+    _add_force(f, "the model (a file that loads as a DMP) and its .png beside it")
     _add_import_options(f, events=False)
     f.set_defaults(func=_fit_dmp)
 
@@ -203,6 +217,7 @@ def _add_tune(sub):
     tu.add_argument("--seed", type=int, default=0)
     tu.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
     tu.add_argument("--quick", action="store_true", help="2 training, 8 held-out variations, 4 steps")
+    _add_force(tu, "the output folder (one an earlier tune wrote)")
     tu.set_defaults(func=_tune)
 
 
@@ -217,6 +232,7 @@ def _add_experiments(sub):
     e.add_argument("--quick", action="store_true", help="pass --quick to every script (CI sizes)")
     e.add_argument("--only", nargs="+", default=None, metavar="NAME", help="run only these (script stems)")
     e.add_argument("--fields", type=int, default=6, help="numeric results shown per experiment")
+    _add_force(e, "the output folder (one an earlier experiments run wrote)")
     e.set_defaults(func=_experiments)
 
 

@@ -1,13 +1,15 @@
 """The recording commands: ``simulate`` (a synthetic perturbation trial of the built-in or a sampled human, as .npz
 or .csv, and as a ROS 2 bag with ``--bag``) and ``identify`` (per-axis endpoint impedance of a recording, jaxskill
-or imported: windows.csv, axes.csv, k_windows.png, fits.png and import.json, written only once all is computed).
+or imported: windows.csv, axes.csv, k_windows.png, fits.png and import.json, written only once all is computed,
+into a temporary sibling folder renamed into place). Both refuse an output that is an input or is not their own
+earlier output, and replace their own only under --force (:func:`jaxskill.io.outputs.check_output`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from .common import _default_out, _import_options, _kv_list
+from .common import _default_out, _import_options, _kv_list, own_recording
 
 
 def _simulate(args) -> int:
@@ -15,8 +17,17 @@ def _simulate(args) -> int:
     import jax.numpy as jnp
 
     from jaxskill import io
+    from jaxskill.io.csv_native import csv_set
     from jaxskill.synth import human, perturb, trials
 
+    out = Path(args.out)
+    csv_out = out.suffix.lower() == ".csv"
+    io.check_output(out, kind="recording", force=args.force, own=own_recording,
+                    members=csv_set(out)[1:] if csv_out else (), what="OUT")
+    if args.bag:
+        io.check_output(args.bag, kind="rosbag", force=args.force, what="--bag")
+        if Path(args.bag).resolve() in (out.resolve(), *out.resolve().parents):
+            raise ValueError(f"{args.bag}: --bag would hold OUT {out}; choose another folder.")
     key = jax.random.PRNGKey(args.seed)
     k_subj, k_sched, k_trial = jax.random.split(key, 3)
     arm = human.default_subject() if args.subject is None else jax.tree.map(
@@ -35,14 +46,13 @@ def _simulate(args) -> int:
     emg_fs = bag_rates["emg"] if bag_rates and bag_rates["emg"] != args.fs else None
     rec = trials.simulate_perturbation_trial(k_trial, arm, jnp.asarray(human.POSTURE_ZHANG2025),
                                              args.cocontraction, sched, emg_fs=emg_fs)
-    out = Path(args.out)
     if args.bag:
         from jaxskill.io import to_rosbag
 
-        to_rosbag(rec, args.bag, rates=bag_rates, offsets=bag_offsets, overwrite=True)
+        to_rosbag(rec, args.bag, rates=bag_rates, offsets=bag_offsets, overwrite=args.force)
         print(f"wrote ROS 2 bag {args.bag}: " + ", ".join(f"{k} {v:g} Hz" for k, v in bag_rates.items())
               + "".join(f"; {k} clock {v * 1e3:+g} ms" for k, v in bag_offsets.items()))
-    (io.save_csv if out.suffix.lower() == ".csv" else io.save_npz)(rec, out)
+    (io.save_csv if csv_out else io.save_npz)(rec, out)
     assert rec.truth_K is not None  # a simulated trial carries its ground truth
     print(f"wrote {out} ({args.protocol}, {args.duration:g} s at {args.fs:g} Hz, co-contraction "
           f"{args.cocontraction:g}); true diag K = {[round(float(k), 1) for k in rec.truth_K.diagonal()]} N/m")
@@ -106,6 +116,8 @@ def _identify(args) -> int:
 
     from jaxskill import identify, io, plot
 
+    out = Path(args.out) if args.out else _default_out(args.recording, ".identify")
+    io.check_output(out, kind="identify", inputs=[args.recording, args.events], force=args.force, what="--out")
     rec, rep = io.load_with_report(args.recording, _import_options(args))
     if rep is not None:
         print(rep.summary())
@@ -119,7 +131,6 @@ def _identify(args) -> int:
     res = identify.identify(rec, protocol=protocol, model=args.model, discard=args.discard)
     win = identify.perturbation_windows(rec, protocol=protocol, discard=args.discard)
     fits = res.fits
-    out = Path(args.out) if args.out else _default_out(args.recording, ".identify")
 
     def table(header, rows):
         buf = _io.StringIO()
@@ -141,19 +152,20 @@ def _identify(args) -> int:
                  [["XYZ"[a], int(res.count[a]), int(n_win[a]), float(res.M[a]), float(res.B[a]), float(res.K[a])]
                   + [float(m[a, a]) for _, m in truth] for a in range(3)])
     fig_k, fig_fit = _identify_figures(rec, res, win, protocol)
-    # Everything is computed: only now is anything written (each file atomically).
-    out.mkdir(parents=True, exist_ok=True)
-    io.atomic_write(out / "windows.csv", lambda tmp: Path(tmp).write_text(windows))
-    io.atomic_write(out / "axes.csv", lambda tmp: Path(tmp).write_text(axes))
-    plot.save(fig_k, out / "k_windows.png")
-    plot.save(fig_fit, out / "fits.png")
-    plot.pyplot().close(fig_k)
-    plot.pyplot().close(fig_fit)
+    # Everything is computed: only now is anything written, into a sibling folder renamed into place at the end.
     written = ["windows.csv", "axes.csv", "k_windows.png", "fits.png"]
-    if rep is not None:
-        text = _report_json(rep)
-        io.atomic_write(out / "import.json", lambda tmp: Path(tmp).write_text(text))
-        written.append("import.json")
+    try:
+        with io.staged_dir(out, "identify") as new:
+            (new / "windows.csv").write_text(windows)
+            (new / "axes.csv").write_text(axes)
+            plot.save(fig_k, new / "k_windows.png")
+            plot.save(fig_fit, new / "fits.png")
+            if rep is not None:
+                (new / "import.json").write_text(_report_json(rep))
+                written.append("import.json")
+    finally:
+        plot.pyplot().close(fig_k)
+        plot.pyplot().close(fig_fit)
     print(f"{args.recording}: {protocol} protocol, model {args.model}, "
           f"{int(np.sum(res.accepted))}/{len(res.axis)} windows accepted")
     print(f"{'axis':>5} {'n':>4} {'M [kg]':>9} {'B [N s/m]':>10} {'K [N/m]':>9}" +

@@ -2,7 +2,9 @@
 ``bench``, which run the scripts in ``experiments/`` and ``benchmarks/`` one after another (``experiments`` also
 writes summary.md and summary.json from their results.json). Those folders exist only in a source checkout: they
 are looked for in the parent of the package directory, and only where it holds ``pyproject.toml``; from an
-installed wheel both commands exit 2 saying so.
+installed wheel both commands exit 2 saying so. ``pipeline`` and ``experiments`` write their folder beside its
+final place and rename it in at the end; an existing folder is replaced only if it is their own earlier output and
+--force is given.
 """
 
 from __future__ import annotations
@@ -10,16 +12,18 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import _timestamped_out
+from .common import _timestamped_out, own_run
 
 
 def _pipeline(args) -> int:
-    from jaxskill import pipeline
+    from jaxskill import io, pipeline
 
-    out = _timestamped_out(args.out)
+    out = io.check_output(_timestamped_out(args.out), kind="pipeline", force=args.force, own=own_run("pipeline"),
+                          what="--out")
     print(f"jaxskill pipeline: seed {args.seed}, generalization band {args.band:g} lb"
           f"{', quick sizes' if args.quick else ''} -> {out}", flush=True)
-    res = pipeline.run(out, seed=args.seed, band_lb=args.band, quick=args.quick)
+    with io.staged_dir(out, "pipeline") as new:
+        res = pipeline.run(new, seed=args.seed, band_lb=args.band, quick=args.quick)
     print("\n".join(pipeline.summary_lines(res)))
     print(f"report: {out / 'report.html'} (and report.md); results: {out / 'results.json'}")
     return 0
@@ -76,14 +80,28 @@ def _leaves(d, prefix=""):
 
 
 def _experiments(args) -> int:
+    from jaxskill import io
+
+    out = Path(args.out).resolve()  # the scripts run from the checkout: the output stays where the user asked
+    io.check_output(out, kind="experiments", force=args.force, own=own_run("experiments"), what="--out")
+    scripts = _scripts("experiments", args.only)
+    with io.staged_dir(out, "experiments") as new:
+        rows, table = _run_experiments(args, scripts, new, out)
+    print(table)
+    print(f"wrote {out / 'summary.md'} and {out / 'summary.json'}")
+    return 0 if all(r["rc"] == 0 for r in rows) else 1
+
+
+def _run_experiments(args, scripts, new: Path, out: Path) -> tuple[list[dict], str]:
+    """Run ``scripts`` with ``--out new/<name>`` and write the summary there: (rows, table), naming the files
+    where they will be once ``new`` is renamed to ``out``."""
     import json
 
     from jaxskill import io
 
-    out = Path(args.out).resolve()  # the scripts run from the checkout: the output stays where the user asked
     rows = []
-    for script in _scripts("experiments", args.only):
-        dest = out / script.stem
+    for script in scripts:
+        dest = new / script.stem
         cmd = [sys.executable, str(script), "--out", str(dest)] + (["--quick"] if args.quick else [])
         print(f"== {script.stem}: {' '.join(cmd[1:])}", flush=True)
         rc, secs = _run_script(cmd)
@@ -94,8 +112,9 @@ def _experiments(args) -> int:
                 summary = dict(list(_leaves(json.loads(res_file.read_text())))[: args.fields])
             except (ValueError, AttributeError) as err:
                 summary = {"unreadable results.json": str(err)}
+        final = out / script.stem / "results.json"
         rows.append({"experiment": script.stem, "rc": rc, "seconds": round(secs, 1),
-                     "results": str(res_file) if res_file.exists() else None, "summary": summary})
+                     "results": str(final) if res_file.exists() else None, "summary": summary})
     lines = ["| experiment | status | wall s | results.json | first numeric results |", "|---|---|---|---|---|"]
     for r in rows:
         first = "; ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in r["summary"].items())
@@ -103,11 +122,9 @@ def _experiments(args) -> int:
         lines.append(f"| {r['experiment']} | {status} | "
                      f"{r['seconds']:.0f} | {r['results'] or '-'} | {first} |")
     table = "\n".join(lines)
-    io.atomic_write(out / "summary.md", lambda tmp: Path(tmp).write_text(table + "\n"))
-    io.atomic_write(out / "summary.json", lambda tmp: Path(tmp).write_text(json.dumps(rows, indent=2)))
-    print(table)
-    print(f"wrote {out / 'summary.md'} and {out / 'summary.json'}")
-    return 0 if all(r["rc"] == 0 for r in rows) else 1
+    io.atomic_write(new / "summary.md", lambda tmp: Path(tmp).write_text(table + "\n"))
+    io.atomic_write(new / "summary.json", lambda tmp: Path(tmp).write_text(json.dumps(rows, indent=2)))
+    return rows, table
 
 
 def _bench(args) -> int:

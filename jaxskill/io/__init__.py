@@ -4,6 +4,8 @@ Modules, one idea each:
 
 * :mod:`~jaxskill.io.recording`: ``Recording``, ``validate``, ``UNITS``;
 * :mod:`~jaxskill.io.atomic`: ``atomic_write``;
+* :mod:`~jaxskill.io.outputs`: ``check_output``, ``staged_dir``, ``staged_files``: where a command may write,
+  and multi-file outputs renamed into place as one unit;
 * :mod:`~jaxskill.io.npz`, :mod:`~jaxskill.io.csv_native`: the native ``.npz`` and CSV formats;
 * :mod:`~jaxskill.io.options`: ``ImportOptions``, the options every importer shares;
 * :mod:`~jaxskill.io.ros`, :mod:`~jaxskill.io.c3d`, :mod:`~jaxskill.io.csv_import`: ``from_rosbag``
@@ -37,6 +39,10 @@ from .loader import source_format as source_format
 from .npz import load_npz as load_npz
 from .npz import save_npz as save_npz
 from .options import ImportOptions as ImportOptions
+from .outputs import OutputExistsError as OutputExistsError
+from .outputs import check_output as check_output
+from .outputs import staged_dir as staged_dir
+from .outputs import staged_files as staged_files
 from .recording import UNITS as UNITS
 from .recording import Recording as Recording
 from .recording import validate as validate
@@ -47,7 +53,8 @@ from .trajectory import Trajectory as Trajectory
 from .trajectory import load_trajectory as load_trajectory
 
 __all__ = [
-    "Recording", "validate", "UNITS", "atomic_write",
+    "Recording", "validate", "UNITS", "atomic_write", "check_output", "staged_dir", "staged_files",
+    "OutputExistsError",
     "save_npz", "load_npz", "save_csv", "load_csv", "load", "load_with_report", "source_format",
     "load_trajectory", "Trajectory",
     "ImportOptions", "ImportReport", "StreamInfo",

@@ -3,7 +3,10 @@
 ``<stem>.csv`` has a header row of ``name [unit]`` columns on the main clock (``time``, ``x y z``,
 ``fx fy fz``, optional ``q1..q5``, ``cmd_x cmd_y cmd_z``, ``activation``, and ``emg1..emgC`` when sEMG
 shares the clock); sEMG on its own clock goes to ``<stem>.emg.csv`` (``time``, ``emg1..``); events,
-ground truth and the protocol go to ``<stem>.json``. Units other than SI (those in
+ground truth and the protocol go to ``<stem>.json``, which also holds the sha256 of the CSV files (``"sha256":
+{file name: hex}``): the set is written into a temporary folder and renamed into place file by file, the JSON
+last, so a set half replaced by an interrupted write fails its hash check on loading instead of mixing two
+recordings. Units other than SI (those in
 :data:`~jaxskill.io.UNITS`) are converted on loading. CSV exports of other software (another layout)
 are read by :func:`jaxskill.io.from_csv` with a column map instead.
 """
@@ -11,6 +14,7 @@ are read by :func:`jaxskill.io.from_csv` with a column map instead.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
 import re
@@ -18,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_write
+from .outputs import staged_files
 from .recording import UNITS, Recording, _to_recording, validate
 
 __all__ = ["save_csv", "load_csv"]
@@ -49,18 +53,33 @@ def _columns(rec: Recording, emg_on_main: bool):
     return cols
 
 
-def _write_csv(path: Path, cols) -> None:
-    def write(tmp):
-        with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow([f"{name} [{unit}]" for name, unit, _ in cols])
-            w.writerows(np.column_stack([c for _, _, c in cols]).tolist())
+def _write_csv(path: Path, cols) -> str:
+    """Write ``cols`` to ``path``; return the file's sha256."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow([f"{name} [{unit}]" for name, unit, _ in cols])
+        w.writerows(np.column_stack([c for _, _, c in cols]).tolist())
+    return _sha256(path)
 
-    atomic_write(path, write)
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def csv_set(path: str | os.PathLike) -> list[Path]:
+    """The files of the CSV recording ``path``: ``<stem>.csv``, ``<stem>.emg.csv``, ``<stem>.json``."""
+    path = Path(path)
+    return [path, path.with_suffix(".emg.csv"), path.with_suffix(".json")]
 
 
 def save_csv(rec: Recording, path: str | os.PathLike) -> Path:
-    """Save as ``<stem>.csv`` (+ ``<stem>.emg.csv`` for sEMG on its own clock, + ``<stem>.json``)."""
+    """Save as ``<stem>.csv`` (+ ``<stem>.emg.csv`` for sEMG on its own clock, + ``<stem>.json``), replacing an
+    existing set as one unit (see the module docstring); an old ``<stem>.emg.csv`` the new set lacks is removed.
+    (The CLI refuses to replace what is not an earlier recording: :func:`jaxskill.io.outputs.check_output`.)"""
     path = Path(path)
     validate(rec, source=str(path))
     emg_on_main = rec.emg is not None and rec.emg_time is None
@@ -69,14 +88,21 @@ def save_csv(rec: Recording, path: str | os.PathLike) -> Path:
         v = getattr(rec, k)
         if v is not None:
             side[k] = np.asarray(v).tolist()
-    # Sidecars first, main file last, so a complete main file implies complete sidecars.
-    if rec.emg is not None and not emg_on_main:
-        cols = [("time", "s", np.asarray(rec.emg_time))] + [
-            (f"emg{c + 1}", "V", np.asarray(rec.emg)[:, c]) for c in range(rec.emg.shape[1])
-        ]
-        _write_csv(path.with_suffix(".emg.csv"), cols)
-    atomic_write(path.with_suffix(".json"), lambda tmp: Path(tmp).write_text(json.dumps(side)))
-    _write_csv(path, _columns(rec, emg_on_main))
+    main, emg_path, side_path = csv_set(path)
+    own_emg = rec.emg is not None and not emg_on_main
+    # The JSON goes last and holds the others' hashes: only a complete, consistent set passes load_csv.
+    targets = ([emg_path] if own_emg else []) + [main, side_path]
+    with staged_files(targets, remove=[] if own_emg else [emg_path]) as tmps:
+        hashes = {}
+        if own_emg:
+            assert rec.emg is not None
+            cols = [("time", "s", np.asarray(rec.emg_time))] + [
+                (f"emg{c + 1}", "V", np.asarray(rec.emg)[:, c]) for c in range(rec.emg.shape[1])
+            ]
+            hashes[emg_path.name] = _write_csv(tmps[0], cols)
+        hashes[main.name] = _write_csv(tmps[-2], _columns(rec, emg_on_main))
+        side["sha256"] = hashes
+        tmps[-1].write_text(json.dumps(side))
     return path
 
 
@@ -114,6 +140,33 @@ def _si(path, name: str, quantity: str, unit: str, values: np.ndarray) -> np.nda
     return values * table[unit]
 
 
+def _side(side_path: Path) -> dict:
+    if not side_path.exists():
+        return {}
+    try:
+        side = json.loads(side_path.read_text())
+    except ValueError as err:
+        raise ValueError(f"{side_path}: not a JSON side file ({err}).") from None
+    if not isinstance(side, dict):
+        raise ValueError(f"{side_path}: expected a JSON object (protocol, events, sha256), got "
+                         f"{type(side).__name__}.")
+    return side
+
+
+def _verify(path: Path, emg_path: Path, side_path: Path, hashes) -> None:
+    """Each file the side file lists has the sha256 it records; ValueError naming the first that does not."""
+    if not (isinstance(hashes, dict) and path.name in hashes):
+        raise ValueError(f"{side_path}: 'sha256' must map {path.name} (and {emg_path.name}) to hashes.")
+    for f in (path, emg_path):
+        if f.name not in hashes:
+            continue
+        if not f.exists():
+            raise ValueError(f"{f}: missing; {side_path.name} lists it as part of this recording.")
+        if _sha256(f) != hashes[f.name]:
+            raise ValueError(f"{f}: sha256 differs from the one {side_path.name} records -- the recording set is "
+                             f"corrupt or was half replaced by an interrupted write.")
+
+
 def load_csv(path: str | os.PathLike) -> Recording:
     """Load and validate a CSV recording written by :func:`save_csv` (or laid out the same way)."""
     path = Path(path)
@@ -126,7 +179,11 @@ def load_csv(path: str | os.PathLike) -> Recording:
         if req not in cols:
             raise ValueError(f"{path}: required column '{req}' is missing.")
     side_path = path.with_suffix(".json")
-    side = json.loads(side_path.read_text()) if side_path.exists() else {}
+    side = _side(side_path)
+    emg_path = path.with_suffix(".emg.csv")
+    hashes = side.get("sha256")
+    if hashes is not None:  # written by save_csv: the set must be the one the JSON describes
+        _verify(path, emg_path, side_path, hashes)
     protocol = side.get("protocol", "")
 
     def get(name, quantity):
@@ -149,8 +206,7 @@ def load_csv(path: str | os.PathLike) -> Recording:
     emgs = sorted((n for n in cols if re.fullmatch(r"emg\d+", n)), key=lambda n: int(n[3:]))
     if emgs:
         fields["emg"] = np.column_stack([get(n, "voltage") for n in emgs])
-    emg_path = path.with_suffix(".emg.csv")
-    if emg_path.exists():
+    if emg_path.exists() and (hashes is None or emg_path.name in hashes):
         ecols = _read_csv(emg_path)
         if "time" not in ecols:
             raise ValueError(f"{emg_path}: required column 'time' is missing.")

@@ -22,12 +22,11 @@ delays the bag receive times of the header-stamped messages.
 from __future__ import annotations
 
 import math
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .outputs import check_output, staged_dir
 from .recording import Recording, validate
 
 __all__ = ["to_rosbag", "DEFAULT_TOPICS", "DEVICE_RATES"]
@@ -62,7 +61,8 @@ def to_rosbag(rec: Recording, path, *, rates: dict[str, float] | None = None,
     Args:
         rec: a recording (``position``, ``force``; ``joint_angles``, ``emg``, ``command`` and the events
             are written when present).
-        path: the bag directory to create (it must not exist unless ``overwrite``).
+        path: the bag directory to create (it must not exist, unless it is a bag this function wrote
+            and ``overwrite``).
         rates: role -> device rate in Hz (default :data:`DEVICE_RATES`; a role missing from the dict
             keeps the recording's own rate). The stream is sampled from the recording's clock.
         offsets: role -> s that device's clock runs ahead (stamps = true time + offset), e.g.
@@ -71,11 +71,12 @@ def to_rosbag(rec: Recording, path, *, rates: dict[str, float] | None = None,
         t0: the epoch time (s) of ``rec.time == 0`` on the true clock.
         latency: s between a header stamp and its bag receive time (transport delay).
         storage: ``"sqlite3"`` or ``"mcap"``.
-        overwrite: replace an existing ``path``.
+        overwrite: replace an existing ``path`` that is an earlier bag of this function (its
+            ``.jaxskill-output.json`` marker says so); anything else there is refused all the same.
 
     Returns:
-        ``path``. The bag is written to a temporary directory beside ``path`` and renamed into place,
-        so a failure leaves nothing behind.
+        ``path``. The bag is written to a temporary directory beside ``path`` and renamed into place
+        (an old bag is set aside first and deleted last), so a failure leaves the old bag or nothing.
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -83,24 +84,15 @@ def to_rosbag(rec: Recording, path, *, rates: dict[str, float] | None = None,
     path = Path(path)
     if storage not in ("sqlite3", "mcap"):
         raise ValueError(f"storage must be 'sqlite3' or 'mcap', got {storage!r}.")
-    if path.exists() and not overwrite:
-        raise ValueError(f"to_rosbag: {path} exists; pass overwrite=True to replace it.")
+    check_output(path, kind="rosbag", force=overwrite, what="bag")
     rates = dict(DEVICE_RATES if rates is None else rates)
     topics = {**DEFAULT_TOPICS, **(topics or {})}
     offsets = dict(offsets or {})
     _check_args(rates, offsets, topics, latency)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    bag = tmp / "bag"
-    try:
+    with staged_dir(path, "rosbag", create=False) as bag:
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         with Writer(bag, version=8, storage_plugin=plugin) as w:
             _write(w, rec, rates, offsets, topics, t0, latency)
-        if path.exists():
-            shutil.rmtree(path) if path.is_dir() else path.unlink()
-        bag.rename(path)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return path
 
 
