@@ -227,8 +227,8 @@ def test_cli_small_bag_identify_and_fit_dmp(tmp_path, capsys):
     bag = to_rosbag(rec, tmp_path / "hand", rates={"force": 1000.0, "position": 240.0}, latency=0.002)
     assert cli.main(["identify", str(bag), "--protocol", "sin2", "--discard", "0"]) == 0
     out = tmp_path / "hand.identify"
-    assert sorted(p.name for p in out.iterdir()) == ["axes.csv", "fits.png", "import.json", "k_windows.png",
-                                                     "windows.csv"]
+    assert sorted(p.name for p in out.iterdir()) == [".jaxskill-output.json", "axes.csv", "fits.png", "import.json",
+                                                     "k_windows.png", "windows.csv"]  # the marker: identify's own
     axes = _rows(out / "axes.csv")
     assert [int(r["n accepted"]) for r in axes] == [2, 2, 1]
     from jaxskill import identify

@@ -83,7 +83,7 @@ def save_csv(rec: Recording, path: str | os.PathLike) -> Path:
     path = Path(path)
     validate(rec, source=str(path))
     emg_on_main = rec.emg is not None and rec.emg_time is None
-    side = {"protocol": rec.protocol, "format": "jaxskill.recording/1"}
+    side: dict[str, object] = {"protocol": rec.protocol, "format": "jaxskill.recording/1"}
     for k in ("event_time", "event_axis", "event_sign", "truth_M", "truth_B", "truth_K"):
         v = getattr(rec, k)
         if v is not None:
@@ -170,6 +170,12 @@ def _verify(path: Path, emg_path: Path, side_path: Path, hashes) -> None:
 def load_csv(path: str | os.PathLike) -> Recording:
     """Load and validate a CSV recording written by :func:`save_csv` (or laid out the same way)."""
     path = Path(path)
+    side_path = path.with_suffix(".json")
+    side = _side(side_path)
+    emg_path = path.with_suffix(".emg.csv")
+    hashes = side.get("sha256")
+    if hashes is not None and path.exists():  # written by save_csv: the set must be the one the JSON describes
+        _verify(path, emg_path, side_path, hashes)
     cols = _read_csv(path)
     known = {"time", "x", "y", "z", "fx", "fy", "fz", "cmd_x", "cmd_y", "cmd_z", "activation"}
     for name in cols:
@@ -178,12 +184,6 @@ def load_csv(path: str | os.PathLike) -> Recording:
     for req in ("time", "x", "y", "z", "fx", "fy", "fz"):
         if req not in cols:
             raise ValueError(f"{path}: required column '{req}' is missing.")
-    side_path = path.with_suffix(".json")
-    side = _side(side_path)
-    emg_path = path.with_suffix(".emg.csv")
-    hashes = side.get("sha256")
-    if hashes is not None:  # written by save_csv: the set must be the one the JSON describes
-        _verify(path, emg_path, side_path, hashes)
     protocol = side.get("protocol", "")
 
     def get(name, quantity):

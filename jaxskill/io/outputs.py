@@ -89,6 +89,7 @@ def check_output(out: str | os.PathLike, *, kind: str, inputs: Sequence[str | os
             ``force``.
     """
     out = Path(out)
+    clean_stale(out)  # a killed earlier write: its old output put back first, so the decision sees it
     recognise = own or (lambda p: p.is_dir() and is_own_dir(p, kind))
     for path in [out, *map(Path, members)]:
         for src in (Path(s) for s in inputs if s is not None):
