@@ -382,6 +382,16 @@ def test_stale_temporaries_are_cleaned_and_an_old_set_restored(ws):
     assert len(before) == len(snapshot(ws))
 
 
+def test_a_stale_single_file_temporary_is_removed_by_the_next_write(ws):
+    dead = 2**22 + 12345
+    stale = ws / f"{TMP_PREFIX}trial.npz.{dead}.xyz.tmp"
+    stale.write_bytes(b"half a recording")
+    alive = ws / f"{TMP_PREFIX}trial.npz.{os.getppid()}.xyz.tmp"  # a live process's: left alone
+    alive.write_bytes(b"being written")
+    io.save_npz(io.load_npz(ws / "trial.npz"), ws / "trial.npz")
+    assert not stale.exists() and alive.exists()
+
+
 def test_kill_during_a_csv_set_write(ws):
     """SIGKILL while a CSV set is being replaced (each rename slowed down): afterwards the set loads as the old
     one or is refused with its hash error, never mixed; the next write leaves no temporary behind."""

@@ -1,10 +1,14 @@
-"""Atomic file writes: a file is either its old self or completely new, never half written."""
+"""Atomic file writes: a file is either its old self or completely new, never half written. The temporary is
+named like :mod:`~jaxskill.io.outputs`' (``.jaxskill-tmp-<name>.<pid>.<random>.tmp``), so one a SIGKILL left
+behind is recognised and removed by the next write of the same file."""
 
 from __future__ import annotations
 
 import os
 import tempfile
 from pathlib import Path
+
+from .outputs import TMP_PREFIX, clean_stale
 
 __all__ = ["atomic_write"]
 
@@ -14,7 +18,8 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
     gets the permissions a plain ``open`` would give (``0o666`` less the umask), not mkstemp's ``0o600``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    clean_stale(path)
+    fd, tmp = tempfile.mkstemp(prefix=f"{TMP_PREFIX}{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)

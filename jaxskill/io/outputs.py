@@ -136,6 +136,9 @@ def clean_stale(out: str | os.PathLike) -> None:
         pid = rest.split(".")[0]
         if not pid.isdigit() or _alive(int(pid)) and int(pid) != os.getpid():
             continue
+        if tmp.is_file() or tmp.is_symlink():  # an atomic_write's temporary file
+            tmp.unlink(missing_ok=True)
+            continue
         old = tmp / "old"
         if old.exists() and not out.exists():
             os.rename(old, out)
