@@ -140,22 +140,24 @@ REFUSED = {
     "bag-dot": (None, ["simulate", "x.npz", *SIM, "--bag", "."], ".", "working folder"),
     "bag-dot-force": (None, ["simulate", "x.npz", *SIM, "--bag", ".", "--force"], ".", "working folder"),
     "bag-parent": (None, ["simulate", "x.npz", *SIM, "--bag", "..", "--force"], "..", "working folder"),
-    "bag-over-user-file": (None, ["simulate", "x.npz", *SIM, "--bag", "notes.npz"], "notes.npz", "not an earlier"),
+    "bag-over-user-file": (None, ["simulate", "x.npz", *SIM, "--bag", "notes.npz"], "notes.npz",
+                           "expected a folder"),  # refused as the wrong kind of output before its ownership
     "bag-own-no-force": (None, ["simulate", "x.npz", *SIM, "--bag", "trial_bag"], "trial_bag", "--force"),
     "bag-holds-out": (_prep_deep, ["simulate", "deep/x.npz", *SIM, "--bag", "deep"], "deep", "OUT"),
     "identify-out-user-folder": (None, ["identify", "trial.npz", "--out", "mine"], "mine", "not an earlier"),
     "identify-out-user-folder-force": (None, ["identify", "trial.npz", "--out", "mine", "--force"], "mine",
                                        "not an earlier"),
+    # a file given as a folder output is refused as the wrong kind first (the input itself, a link to it)
     "identify-out-is-input": (None, ["identify", "trial.npz", "--out", "trial.npz", "--force"], "trial.npz",
-                              "is the input"),
+                              "expected a folder"),
     "identify-out-is-input-symlink": (_prep_link, ["identify", "trial.npz", "--out", "link.npz", "--force"],
-                                      "link.npz", "is the input"),
+                                      "link.npz", "expected a folder"),
     "identify-out-holds-input": (_prep_sub, ["identify", "sub/rec.npz", "--out", "sub", "--force"], "sub",
                                  "holds the input"),
     "identify-out-is-bag-input": (None, ["identify", "trial_bag", "--out", "trial_bag", "--force"], "trial_bag",
                                   "is the input"),
     "identify-out-is-events": (None, ["identify", "trial.npz", "--events", "data.csv", "--out", "data.csv"],
-                               "data.csv", "is the input"),
+                               "data.csv", "expected a folder"),
     "identify-own-no-force": (None, ["identify", "trial.npz", "--discard", "1"], "trial.identify", "--force"),
     "identify-default-is-user-folder": (_prep_user_identify, ["identify", "trial.v1.npz", "--force"],
                                         "trial.v1.identify", "not an earlier"),
@@ -187,7 +189,7 @@ REFUSED = {
     "experiments-out-user-folder": (None, ["experiments", "--quick", "--out", "mine"], "mine", "not an earlier"),
     "train-pinn-out-user-folder": (None, ["train-pinn", "mine", "--small"], "mine", "not an earlier"),
     "train-pinn-out-is-windows": (_prep_windows, ["train-pinn", "w.npz", "--windows", "w.npz"], "w.npz",
-                                  "is the input"),
+                                  "expected a folder"),
 }
 
 
@@ -304,8 +306,7 @@ def test_interrupted_write_keeps_the_old_output(case, ws, monkeypatch):
         assert back.emg_time is None and not (ws / "trial.emg.csv").exists()
         np.testing.assert_array_equal(np.asarray(back.force), np.asarray(old.force))
         return
-    with pytest.raises(Boom):
-        run(argv)
+    assert run(argv) == 130  # the CLI reports the interrupt (one line, exit 130)
     assert_kept(before, ws)
     assert snapshot(ws).keys() == before.keys()
 

@@ -89,7 +89,7 @@ def test_fit_dmp_npz_arrays(tmp_path):
     ("format", "unknown trajectory format"),
     ("no-time", "--dt on the command line"),
     ("text", "non-numeric"),
-    ("bad-npz", "not a readable .npz"),
+    ("bad-npz", "not an .npz file"),
 ])
 def test_fit_dmp_bad_input_is_a_clear_error(tmp_path, capsys, case, message):
     t = np.linspace(0.0, 1.0, 11)
@@ -159,8 +159,11 @@ def test_experiments_and_bench_outside_a_source_checkout(command, folder, tmp_pa
 
 
 def test_pipeline_bad_band(tmp_path, capsys):
-    assert cli.main(["pipeline", "--band", "-5", "--out", str(tmp_path / "p")]) == 2
-    assert "--band must be a positive" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:  # refused by the option's type, before any work
+        cli.main(["pipeline", "--band", "-5", "--out", str(tmp_path / "p")])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "--band" in err and "expected a finite number > 0" in err and not (tmp_path / "p").exists()
 
 
 @pytest.mark.slow

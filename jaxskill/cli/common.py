@@ -101,14 +101,14 @@ def _check_outputs(args) -> None:
     if name and getattr(args, name, None) and Path(getattr(args, name)).exists() \
             and not Path(getattr(args, name)).is_dir():
         flag = "OUT" if args.command == "train-pinn" else "--out"
-        raise ValueError(f"{flag}: expected a folder, got the existing file {getattr(args, name)}.")
+        raise ValueError(f"{flag} {getattr(args, name)}: expected a folder, got an existing file.")
     for name in file.get(args.command, ()):
         value = getattr(args, name, None)
         if name == "out" and value and Path(value).is_dir():
             flag = "OUT" if args.command == "simulate" else "--out"
-            raise ValueError(f"{flag}: expected a file, got the existing folder {value}.")
+            raise ValueError(f"{flag} {value}: expected a file, got an existing folder.")
         if name == "bag" and value and Path(value).exists() and not Path(value).is_dir():
-            raise ValueError(f"--bag: expected a folder, got the existing file {value}.")
+            raise ValueError(f"--bag {value}: expected a folder, got an existing file.")
 
 
 def _default_out(path, tag):

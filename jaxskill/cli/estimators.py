@@ -28,11 +28,10 @@ def _train_pinn(args) -> int:
     # resumed, never replaced: an own earlier folder passes as if forced; anything else of the user's is refused
     io.check_output(out, kind="train-pinn", inputs=[args.windows], force=True,
                     own=own_run("train-pinn", "checkpoints", "estimator"), what="OUT")
+    ws = dataset.load(args.windows) if args.windows is not None else None  # a bad set is refused before OUT exists
     out.mkdir(parents=True, exist_ok=True)
     write_marker(out, "train-pinn")
-    if args.windows is not None:
-        ws = dataset.load(args.windows)
-    else:
+    if ws is None:
         proto = pinn_windows.Protocol(poses=(0, 3), reps_low=3, reps_high=2, reps_dynamic=2) if args.small \
             else pinn_windows.Protocol()
         subjects = human.sample_population(jax.random.PRNGKey(args.seed), args.subjects, n_channels=dataset.N_EMG)
