@@ -429,6 +429,39 @@ def test_kill_during_a_csv_set_write(ws):
     np.testing.assert_array_equal(np.asarray(io.load_csv(ws / "trial.csv").force), np.asarray(old.force))
 
 
+def test_kill_during_a_bag_replacement(ws):
+    """SIGKILL while an own bag is replaced under --force, right after the old bag was moved aside: the next
+    command puts the old bag back whole (and, without --force, refuses to replace it); nothing is mixed and no
+    temporary survives."""
+    old = io.load(ws / "trial_bag")
+    script = textwrap.dedent(f"""
+        import os, time
+        from jaxskill import io
+        real = os.rename
+        def slow(a, b):
+            real(a, b)
+            print("renamed", b, flush=True)
+            time.sleep(30)
+        os.rename = slow
+        io.to_rosbag(io.load_npz({str(ws / 'trial.npz')!r}), {str(ws / 'trial_bag')!r}, overwrite=True)
+    """)
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "JAX_PLATFORMS": "cpu"}
+    with subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=env) as proc:
+        try:
+            assert proc.stdout is not None
+            line = proc.stdout.readline()
+            assert line.startswith("renamed"), line
+        finally:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert any(p.name.startswith(TMP_PREFIX) for p in ws.iterdir())  # SIGKILL ran no finally
+    assert run(["simulate", "x.npz", *SIM, "--bag", "trial_bag"]) == 2  # the old bag is back: --force needed
+    assert not [p for p in ws.iterdir() if p.name.startswith(TMP_PREFIX)]
+    back = io.load(ws / "trial_bag")
+    np.testing.assert_array_equal(np.asarray(back.force), np.asarray(old.force))
+    assert not (ws / "x.npz").exists()
+
+
 def test_help_says_what_force_may_replace(capsys):
     for cmd, what in (("simulate", "a bag written by jaxskill simulate"), ("identify", "an earlier identify"),
                       ("fit-dmp", "loads as a DMP"), ("tune", "an earlier tune"), ("pipeline", "an earlier pipeline"),
