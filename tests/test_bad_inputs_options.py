@@ -275,6 +275,9 @@ def test_native_csv_and_npz_at_offset(t0, tmp_path):
     back = io.load_npz(io.save_npz(rec, tmp_path / "r.npz"))
     assert back.t0 == rec.t0 and back.fs == pytest.approx(rec.fs, rel=1e-6)
     np.testing.assert_array_equal(np.asarray(back.time), np.asarray(rec.time))
+    again = io.load_csv(io.save_csv(rec, tmp_path / "saved.csv") or tmp_path / "saved.csv")  # saved back as a CSV set
+    assert again.t0 == rec.t0
+    np.testing.assert_array_equal(np.asarray(again.time), np.asarray(rec.time))
 
 
 @pytest.mark.parametrize("t0", _T0)

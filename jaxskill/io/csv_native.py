@@ -84,6 +84,8 @@ def save_csv(rec: Recording, path: str | os.PathLike) -> Path:
     validate(rec, source=str(path))
     emg_on_main = rec.emg is not None and rec.emg_time is None
     side: dict[str, object] = {"protocol": rec.protocol, "format": "jaxskill.recording/1"}
+    if rec.t0:  # the absolute start (float64 JSON), so a set saved back keeps its clock
+        side["t0"] = float(rec.t0)
     for k in ("event_time", "event_axis", "event_sign", "truth_M", "truth_B", "truth_K"):
         v = getattr(rec, k)
         if v is not None:
@@ -218,4 +220,7 @@ def load_csv(path: str | os.PathLike) -> Recording:
     for k in ("event_time", "event_axis", "event_sign", "truth_M", "truth_B", "truth_K"):
         if k in side:
             fields[k] = np.asarray(side[k])
-    return validate(_to_recording(fields, protocol), source=str(path))
+    t0 = side.get("t0", 0.0)
+    if isinstance(t0, bool) or not isinstance(t0, (int, float)) or not np.isfinite(t0):
+        raise ValueError(f"{side_path}: t0 must be a finite number of seconds, got {t0!r}.")
+    return validate(_to_recording(fields, protocol, t0=float(t0)), source=str(path))
