@@ -21,7 +21,7 @@ $(BENCH_STAMP): $(STAMP) pyproject.toml
 	touch $(BENCH_STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/jaxskill pipeline --out runs/pipeline
+	$(VENV)/bin/jaxskill pipeline --out runs/pipeline --force  # replaces only its own earlier run
 
 test: $(STAMP)
 	$(PY) -m pytest -q -m "not slow" -n 2 --dist loadgroup --durations=15
@@ -39,7 +39,7 @@ bench: $(BENCH_STAMP)
 
 # every experiments/*.py at full size, then a summary table (runs/experiments/summary.md)
 experiments: $(STAMP)
-	$(VENV)/bin/jaxskill experiments --out runs/experiments
+	$(VENV)/bin/jaxskill experiments --out runs/experiments --force
 
 # pyright: the files and settings are [tool.pyright] in pyproject.toml. The PyPI wheel bundles pyright's
 # JavaScript and runs it on the machine's node (nodeenv would download one: no network then); the
