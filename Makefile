@@ -24,7 +24,7 @@ run: $(STAMP)
 	$(VENV)/bin/jaxskill pipeline --out runs/pipeline --force  # replaces only its own earlier run
 
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not slow" -n 2 --dist loadgroup --durations=15
+	$(PY) -m pytest -q -m "not slow" -n 2 --dist loadfile --durations=15
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow -n 2 --dist loadgroup --durations=15

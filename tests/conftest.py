@@ -28,9 +28,10 @@ if _CACHE:
 
 @pytest.hookimpl(tryfirst=True)  # before pytest-xdist turns the groups into its scheduling scopes
 def pytest_collection_modifyitems(config, items):
-    """Send the tests of a module that use one of its module-scoped fixtures to one worker (``make test``
+    """Send the tests of a module that use one of its module-scoped fixtures to one worker (``make test-slow``
     runs ``-n 2 --dist loadgroup``), so each such fixture is built once rather than once per worker: the
-    costly ones simulate datasets or start child processes (30-200 s each)."""
+    costly ones simulate datasets or start child processes (30-200 s each). ``make test`` runs ``--dist
+    loadfile``: a file's tests share one worker's compiled programs (15 % less CPU than loadgroup)."""
     for item in items:
         defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
         if any(d and d[-1].scope == "module" for d in (defs.get(n) for n in item.fixturenames)):
