@@ -198,6 +198,14 @@ def _pick(directory: pathlib.Path, step: int | None) -> int:
     return step
 
 
+def _ours(p: pathlib.Path) -> bool:
+    """Whether ``p`` is a checkpoint folder this module (through orbax) wrote: ``<step>/`` with orbax's
+    ``_CHECKPOINT_METADATA``, or an unfinished ``<step>.orbax-checkpoint-tmp*``; only those are ever deleted."""
+    step = p.name.split(".", 1)[0]
+    return p.is_dir() and not p.is_symlink() and step.isdigit() and (
+        (p.name == step and (p / "_CHECKPOINT_METADATA").is_file()) or p.name.startswith(f"{step}.{_TMP}"))
+
+
 def clear(directory) -> list[pathlib.Path]:
     """Delete this module's checkpoints in ``directory``: step folders orbax finished (``<step>/`` with its
     ``_CHECKPOINT_METADATA``) and unfinished ones (``<step>.orbax-checkpoint-tmp*``); anything else is left,
@@ -207,10 +215,7 @@ def clear(directory) -> list[pathlib.Path]:
         return []
     gone = []
     for p in sorted(directory.iterdir()):
-        step = p.name.split(".", 1)[0]
-        ours = p.is_dir() and not p.is_symlink() and step.isdigit() and (
-            (p.name == step and (p / "_CHECKPOINT_METADATA").is_file()) or p.name.startswith(f"{step}.{_TMP}"))
-        if ours:
+        if _ours(p):
             shutil.rmtree(p)
             gone.append(p)
     if not any(directory.iterdir()):
@@ -258,7 +263,8 @@ def save(directory, step: int, items: dict, metadata: dict, *, max_to_keep: int 
         raise ValueError(f"checkpoint items for {directory} hold no arrays: {sorted(items)}")
     whole, existing = _whole(directory)
     for leftover in (s for s in existing if whole and s > whole[-1]):  # killed before its manifest (one writer)
-        shutil.rmtree(directory / str(leftover))
+        if _ours(directory / str(leftover)):
+            shutil.rmtree(directory / str(leftover))
     existing = [s for s in existing if not whole or s <= whole[-1]]
     if existing and step <= existing[-1]:
         raise ValueError(f"checkpoint step {step} is not newer than the latest step {existing[-1]} in {directory}; "
@@ -269,7 +275,8 @@ def save(directory, step: int, items: dict, metadata: dict, *, max_to_keep: int 
         manager.wait_until_finished()
     write_manifest(directory / str(step))
     for old in [*existing, step][:-max_to_keep]:
-        shutil.rmtree(directory / str(old))
+        if _ours(directory / str(old)):
+            shutil.rmtree(directory / str(old))
     return directory / str(step)
 
 

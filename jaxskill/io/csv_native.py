@@ -94,7 +94,11 @@ def save_csv(rec: Recording, path: str | os.PathLike) -> Path:
     own_emg = rec.emg is not None and not emg_on_main
     # The JSON goes last and holds the others' hashes: only a complete, consistent set passes load_csv.
     targets = ([emg_path] if own_emg else []) + [main, side_path]
-    with staged_files(targets, remove=[] if own_emg else [emg_path]) as tmps:
+    # an old set's .emg.csv goes only if that set was ours and listed it (a user's file of that name stays;
+    # the new set's hashes leave it unread either way)
+    old_set = _side(side_path).get("sha256") if side_path.exists() else None
+    stale = [emg_path] if not own_emg and isinstance(old_set, dict) and emg_path.name in old_set else []
+    with staged_files(targets, remove=stale) as tmps:
         hashes = {}
         if own_emg:
             assert rec.emg is not None
