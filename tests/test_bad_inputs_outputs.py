@@ -393,21 +393,19 @@ def test_a_stale_single_file_temporary_is_removed_by_the_next_write(ws):
     assert not stale.exists() and alive.exists()
 
 
-def test_kill_during_a_csv_set_write(ws):
-    """SIGKILL while a CSV set is being replaced (each rename slowed down): afterwards the set loads as the old
-    one or is refused with its hash error, never mixed; the next write leaves no temporary behind."""
-    old = io.load_csv(ws / "trial.csv")
+def _kill_after_first_rename(rename: str, call: str) -> None:
+    """Run ``call`` in a subprocess whose ``os.<rename>`` sleeps after its first rename, and SIGKILL it there (a
+    finally block never runs, as after a real kill)."""
     script = textwrap.dedent(f"""
-        import os, sys, time
+        import os, time
         from jaxskill import io
-        real = os.replace
+        real = os.{rename}
         def slow(a, b):
             real(a, b)
             print("renamed", b, flush=True)
             time.sleep(30)
-        os.replace = slow
-        io.save_csv(io.load_npz({str(ws / 'trial.npz')!r}), {str(ws / 'trial.csv')!r})
-    """)
+        os.{rename} = slow
+    """) + call + "\n"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "JAX_PLATFORMS": "cpu"}
     with subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=env) as proc:
         try:
@@ -417,6 +415,14 @@ def test_kill_during_a_csv_set_write(ws):
         finally:
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def test_kill_during_a_csv_set_write(ws):
+    """SIGKILL while a CSV set is being replaced (each rename slowed down): afterwards the set loads as the old
+    one or is refused with its hash error, never mixed; the next write leaves no temporary behind."""
+    old = io.load_csv(ws / "trial.csv")
+    _kill_after_first_rename("replace", f"io.save_csv(io.load_npz({str(ws / 'trial.npz')!r}), "
+                                        f"{str(ws / 'trial.csv')!r})")
     assert any(p.name.startswith(TMP_PREFIX) for p in ws.iterdir())  # SIGKILL ran no finally
     try:
         rec = io.load_csv(ws / "trial.csv")
@@ -434,26 +440,8 @@ def test_kill_during_a_bag_replacement(ws):
     command puts the old bag back whole (and, without --force, refuses to replace it); nothing is mixed and no
     temporary survives."""
     old = io.load(ws / "trial_bag")
-    script = textwrap.dedent(f"""
-        import os, time
-        from jaxskill import io
-        real = os.rename
-        def slow(a, b):
-            real(a, b)
-            print("renamed", b, flush=True)
-            time.sleep(30)
-        os.rename = slow
-        io.to_rosbag(io.load_npz({str(ws / 'trial.npz')!r}), {str(ws / 'trial_bag')!r}, overwrite=True)
-    """)
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "JAX_PLATFORMS": "cpu"}
-    with subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=env) as proc:
-        try:
-            assert proc.stdout is not None
-            line = proc.stdout.readline()
-            assert line.startswith("renamed"), line
-        finally:
-            os.kill(proc.pid, signal.SIGKILL)
-            proc.wait()
+    _kill_after_first_rename("rename", f"io.to_rosbag(io.load_npz({str(ws / 'trial.npz')!r}), "
+                                       f"{str(ws / 'trial_bag')!r}, overwrite=True)")
     assert any(p.name.startswith(TMP_PREFIX) for p in ws.iterdir())  # SIGKILL ran no finally
     assert run(["simulate", "x.npz", *SIM, "--bag", "trial_bag"]) == 2  # the old bag is back: --force needed
     assert not [p for p in ws.iterdir() if p.name.startswith(TMP_PREFIX)]
