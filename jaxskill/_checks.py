@@ -71,8 +71,9 @@ def to_device(x):
     return jax.device_put(np.asarray(x))
 
 
-def check_finite(name: str, x: jax.Array, where: jax.Array | np.ndarray | None = None) -> jax.Array:
-    """Raise ValueError (concrete) or a runtime error (traced) if `x` has NaN/inf where `where` holds."""
+def check_finite(name: str, x: jax.Array | np.ndarray, where: jax.Array | np.ndarray | None = None):
+    """Raise ValueError (concrete: JAX or numpy arrays, checked on the host) or a runtime error (traced) if `x` has
+    NaN/inf where `where` holds; returns `x` (traced: carrying the check)."""
     if is_concrete(x) and (where is None or is_concrete(where)):
         # on the host: a concrete check compiles nothing (jnp here compiled a program per shape)
         bad = ~np.isfinite(np.asarray(x))

@@ -51,13 +51,6 @@ def _as_sequences(name: str, x):
     return x
 
 
-def _finite_on_host(name: str, x: np.ndarray, where: np.ndarray | None = None) -> None:
-    """:func:`jaxskill._checks.check_finite` for numpy values (the same ValueError)."""
-    bad = ~np.isfinite(x) if where is None else ~np.isfinite(x) & where
-    if bool(np.any(bad)):
-        raise ValueError(f"{name} contains {int(np.sum(bad))} non-finite value(s) (NaN or inf); clean or mask them.")
-
-
 def _as_lengths(name: str, value, n: int, batch: tuple):
     """Valid lengths as int32 ``(B,)`` over the flattened batch (numpy, or jnp where traced); ``None`` means
     all ``n`` samples."""
@@ -86,7 +79,7 @@ def _check_rows(name: str, x, n_valid, batch: tuple):
         xn = np.asarray(x)
         if not np.all(np.isfinite(xn)):  # only then the rows: non-finite padding is allowed
             flat = np.broadcast_to(xn, shape).reshape((-1,) + shape[-2:])
-            _finite_on_host(name, flat, (np.arange(shape[-2])[None, :] < np.asarray(n_valid)[:, None])[..., None])
+            check_finite(name, flat, (np.arange(shape[-2])[None, :] < np.asarray(n_valid)[:, None])[..., None])
         return x
     flat = jnp.broadcast_to(x, shape).reshape((-1,) + shape[-2:])
     valid = (jnp.arange(shape[-2], dtype=jnp.int32)[None, :] < n_valid[:, None])[..., None]
@@ -150,7 +143,7 @@ def _stack_list(name: str, items: list):
             raise ValueError(f"{name}[{k}] has {s.shape[1]} channel(s), but {name}[0] has {d}.")
     for k, s in enumerate(items):
         if is_concrete(s):
-            _finite_on_host(f"{name}[{k}]", s)
+            check_finite(f"{name}[{k}]", s)
         else:
             items[k] = check_finite(f"{name}[{k}]", s)
     dtype = functools.reduce(jnp.promote_types, [s.dtype for s in items])
@@ -184,7 +177,7 @@ def _stack_padded(name: str, padded, lengths):
             raise ValueError(f"lengths must lie in [1, {n_max}] (the padded length), got {lens}.")
     if is_concrete(padded) and is_concrete(lens):
         valid = np.arange(n_max)[None, :, None] < lens[:, None, None]
-        _finite_on_host(name, padded, valid)
+        check_finite(name, padded, valid)
         return np.where(valid, padded, np.zeros((), padded.dtype)), lens
     valid = jnp.arange(n_max, dtype=jnp.int32)[None, :, None] < lens[:, None, None]
     return jnp.where(valid, check_finite(name, jnp.asarray(padded), valid), jnp.zeros((), padded.dtype)), lens

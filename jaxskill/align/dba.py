@@ -14,7 +14,7 @@ from jax import lax
 from jaxtyping import Array, Float
 
 from .._checks import check_finite, is_concrete
-from ._inputs import _as_series, _check_count, _finite_on_host, _stack
+from ._inputs import _as_series, _check_count, _stack
 from .dtw import _dtw_kernel, _dtw_path_kernel, dtw
 
 
@@ -85,7 +85,7 @@ def dba(sequences, lengths=None, *, init=None, n_iter: int = 10) -> DBAResult:
         if bary.shape[1] != seqs.shape[2]:
             raise ValueError(f"init has {bary.shape[1]} channel(s), but the sequences have {seqs.shape[2]}.")
         if is_concrete(bary):
-            _finite_on_host("init", np.asarray(bary))
+            check_finite("init", np.asarray(bary))
         else:
             bary = check_finite("init", jnp.asarray(bary))
     bary, cost = _dba_core(bary, seqs, lens, n_iter)
