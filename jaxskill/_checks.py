@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import equinox as eqx
 import jax
 import jax.core
 import jax.numpy as jnp
 import numpy as np
+
+_A = TypeVar("_A", jax.Array, np.ndarray)  # check_finite returns what it was given
 
 
 def is_concrete(x) -> bool:
@@ -71,7 +75,7 @@ def to_device(x):
     return jax.device_put(np.asarray(x))
 
 
-def check_finite(name: str, x: jax.Array | np.ndarray, where: jax.Array | np.ndarray | None = None):
+def check_finite(name: str, x: _A, where: jax.Array | np.ndarray | None = None) -> _A:
     """Raise ValueError (concrete: JAX or numpy arrays, checked on the host) or a runtime error (traced) if `x` has
     NaN/inf where `where` holds; returns `x` (traced: carrying the check)."""
     if is_concrete(x) and (where is None or is_concrete(where)):
